@@ -1,0 +1,126 @@
+"""Seqlock write and read of one message cell, shared by `Slot` and `Ring`.
+
+Writer: lock := odd (release fence), fill header, metadata and arrays, lock := even (release).
+Reader: v1 := lock (acquire), odd means busy; copy or view; acquire fence; v2 := lock; v1 != v2
+means the writer came back to this cell meanwhile and the copy may be torn, so it is discarded.
+The fences are real acquire/release operations (shm/_atomic.c), so this holds on ARM as on x86.
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from shm.atomic import fence_acquire, fence_release, load_acquire, store_release
+from shm.layout import CELL_HEADER_BYTES, LOCK_OFFSET, unpack_meta
+from shm.segment import Segment
+
+# Header after the lock word: seq, write_ns, sim_time, frame_id, meta_len, payload_bytes, spare.
+FIELDS = struct.Struct("<QQdqQQQ")
+FIELDS_OFFSET = 8
+assert FIELDS_OFFSET + FIELDS.size == CELL_HEADER_BYTES
+
+
+@dataclass
+class Message:
+    """One complete message as a reader sees it."""
+
+    seq: int
+    write_ns: int
+    sim_time: float
+    frame_id: int
+    meta: Any
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def age_ms(self, now_ns: int | None = None) -> float:
+        """Milliseconds since the writer stamped it (CLOCK_MONOTONIC is shared by all processes)."""
+        return ((now_ns if now_ns is not None else time.monotonic_ns()) - self.write_ns) / 1e6
+
+
+class CellAccess:
+    """Cached views and offsets of every cell of one segment."""
+
+    def __init__(self, seg: Segment):
+        self.seg = seg
+        self.mm = seg.mm
+        self.layout = seg.layout
+        self.bases = [seg.cell_base(i) for i in range(seg.cells)]
+        self._ro: list[dict[str, np.ndarray]] | None = None
+        self._rw: list[dict[str, np.ndarray]] | None = None
+
+    def ro_views(self, cell: int) -> dict[str, np.ndarray]:
+        if self._ro is None:
+            self._ro = [self.layout.views(self.mm, b, writable=False) for b in self.bases]
+        return self._ro[cell]
+
+    def rw_views(self, cell: int) -> dict[str, np.ndarray]:
+        if self._rw is None:
+            self._rw = [self.layout.views(self.mm, b, writable=True) for b in self.bases]
+        return self._rw[cell]
+
+    def drop_views(self) -> None:
+        self._ro = self._rw = None
+
+    # ---- writer ----------------------------------------------------------------------------------
+    def begin(self, cell: int) -> int:
+        """Mark `cell` busy; returns the odd lock value to pass to `commit`."""
+        base = self.bases[cell]
+        v = load_acquire(self.mm, base + LOCK_OFFSET) | 1  # a writer killed mid-write left it odd
+        store_release(self.mm, base + LOCK_OFFSET, v)
+        fence_release()  # the odd lock is visible before any payload byte
+        return v
+
+    def commit(self, cell: int, lock: int, seq: int, write_ns: int, sim_time: float, frame_id: int,
+               meta_blob: bytes) -> None:
+        base = self.bases[cell]
+        m = self.layout.meta_offset
+        self.mm[base + m : base + m + len(meta_blob)] = meta_blob
+        FIELDS.pack_into(self.mm, base + FIELDS_OFFSET, seq, write_ns, float(sim_time), int(frame_id),
+                         len(meta_blob), self.layout.payload_bytes, 0)
+        store_release(self.mm, base + LOCK_OFFSET, lock + 1)
+
+    def write(self, cell: int, arrays: dict[str, np.ndarray], seq: int, write_ns: int,
+              sim_time: float, frame_id: int, meta_blob: bytes) -> None:
+        lock = self.begin(cell)
+        views = self.rw_views(cell)
+        for name, src in arrays.items():
+            np.copyto(views[name], src, casting="no")
+        self.commit(cell, lock, seq, write_ns, sim_time, frame_id, meta_blob)
+
+    # ---- reader ------------------------------------------------------------------------------
+    def lock(self, cell: int) -> int:
+        return load_acquire(self.mm, self.bases[cell] + LOCK_OFFSET)
+
+    def still(self, cell: int, lock: int) -> bool:
+        """True if `cell` was not touched since `lock` was read (everything read before is whole)."""
+        fence_acquire()
+        return load_acquire(self.mm, self.bases[cell] + LOCK_OFFSET) == lock
+
+    def header(self, cell: int) -> tuple[int, int, float, int, bytes]:
+        """(seq, write_ns, sim_time, frame_id, meta bytes), copied; valid only if `still` holds."""
+        base = self.bases[cell]
+        seq, write_ns, sim_time, frame_id, meta_len, _, _ = FIELDS.unpack_from(self.mm, base + FIELDS_OFFSET)
+        m = base + self.layout.meta_offset
+        meta = self.mm[m : m + min(meta_len, self.layout.spec.meta_max)]
+        return seq, write_ns, sim_time, frame_id, meta
+
+    def read(self, cell: int, out: dict[str, np.ndarray] | None = None) -> Message | None:
+        """Copy out a whole message, or None if the cell is busy or was rewritten while copying."""
+        v1 = self.lock(cell)
+        if v1 & 1:
+            return None
+        seq, write_ns, sim_time, frame_id, meta = self.header(cell)
+        arrays = {}
+        for name, view in self.ro_views(cell).items():
+            if out is not None and name in out:
+                np.copyto(out[name], view, casting="no")
+                arrays[name] = out[name]
+            else:
+                arrays[name] = view.copy()
+        if not self.still(cell, v1):
+            return None
+        return Message(seq, write_ns, sim_time, frame_id, unpack_meta(meta), arrays)

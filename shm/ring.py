@@ -1,0 +1,176 @@
+"""`Ring`: one writer, many readers, each reader with its own cursor, every message in order.
+
+Policy per channel: `overwrite` (the writer never waits; a reader that falls `depth` messages
+behind loses the oldest ones and counts them as drops) or `block` (the writer waits, up to its
+timeout, until every live reader has consumed the message it is about to overwrite). Readers sleep
+on their own semaphore; the writer posts it only to readers that said they are waiting.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import posix_ipc
+
+from shm.atomic import compare_exchange, load_acquire, load_seq_cst, store_seq_cst
+from shm.cell import CellAccess, Message
+from shm.errors import RingFullTimeout, SpecError
+from shm.layout import MessageSpec
+from shm.segment import OFF_WRITER_WAITING, R_CURSOR, R_DROPS, Segment
+
+POLICIES = ("overwrite", "block")
+
+
+class Ring:
+    """Ordered channel. The creator or an attached writer writes; `attach`ed readers read in order."""
+
+    def __init__(self, seg: Segment, reader: bool):
+        self.seg = seg
+        self.channel = seg.channel
+        self.cells = CellAccess(seg)
+        self.depth = seg.cells
+        self.policy = seg.policy
+        self._seq: int | None = None
+        self._reader: int | None = None
+        self._cursor = 0
+        self.drops = 0  # this reader's lost messages (overwrite policy)
+        if reader:
+            self._reader = seg.claim_reader()
+            self._cursor = seg.published()
+            self._store_cursor()
+
+    @classmethod
+    def create(cls, run: str, channel: str, spec: MessageSpec, depth: int = 8,
+               policy: str = "overwrite", max_readers: int = 8) -> Ring:
+        if policy not in POLICIES:
+            raise SpecError(f"channel {channel!r}: policy {policy!r}, expected overwrite or block")
+        return cls(Segment.create(run, channel, "ring", spec, depth, max_readers, policy), reader=False)
+
+    @classmethod
+    def attach(cls, run: str, channel: str, spec: MessageSpec | None = None, reader: bool = True,
+               wait_s: float = 0.0) -> Ring:
+        """Attach; a reader starts at the newest message published so far (it reads what follows)."""
+        return cls(Segment.attach(run, channel, "ring", spec, wait_s), reader=reader)
+
+    @property
+    def spec(self) -> MessageSpec:
+        return self.seg.spec
+
+    # ---- writer ------------------------------------------------------------------------------
+    def write(self, arrays: Mapping[str, np.ndarray], meta: Any = None, *, sim_time: float = 0.0,
+              frame_id: int = 0, stamp_ns: int | None = None, timeout: float = 1.0) -> int:
+        """Append one message; with `block`, wait up to `timeout` s for room, else RingFullTimeout."""
+        stamp = time.monotonic_ns() if stamp_ns is None else stamp_ns
+        checked = self.cells.layout.check_arrays(arrays, self.channel)
+        blob = self.cells.layout.pack_meta({} if meta is None else meta, self.channel)
+        if self._seq is None:
+            self.seg.claim_writer()
+            self._seq = self.seg.published()
+        seq = self._seq + 1
+        if self.policy == "block":
+            self._wait_for_room(seq, timeout)
+        self.cells.write(seq % self.depth, checked, seq, stamp, sim_time, frame_id, blob)
+        self._seq = seq
+        self.seg.publish(seq)
+        return seq
+
+    def _room_for(self, seq: int) -> bool:
+        oldest_needed = seq - self.depth  # the message whose cell `seq` reuses
+        mm = self.seg.mm
+        return all(load_seq_cst(mm, self.seg.reader_offset(i) + R_CURSOR) >= oldest_needed
+                   for i in self.seg.live_readers())
+
+    def _wait_for_room(self, seq: int, timeout: float) -> None:
+        if self._room_for(seq):
+            return
+        deadline = time.monotonic() + timeout
+        sem = self.seg.semaphore("w")
+        mm = self.seg.mm
+        while True:
+            store_seq_cst(mm, OFF_WRITER_WAITING, 1)
+            if self._room_for(seq):
+                store_seq_cst(mm, OFF_WRITER_WAITING, 0)
+                return
+            left = deadline - time.monotonic()
+            if left <= 0:
+                store_seq_cst(mm, OFF_WRITER_WAITING, 0)
+                raise RingFullTimeout(f"channel {self.channel!r}: ring of {self.depth} stayed full "
+                                      f"for {timeout:.3f} s (a reader is not keeping up)")
+            # Wake at least every 50 ms to notice readers that died holding the ring full.
+            with contextlib.suppress(posix_ipc.BusyError):
+                sem.acquire(min(left, 0.05))
+
+    def writer_alive(self) -> bool:
+        return self.seg.writer_alive()
+
+    # ---- reader ------------------------------------------------------------------------------
+    def _store_cursor(self) -> None:
+        assert self._reader is not None
+        off = self.seg.reader_offset(self._reader)
+        store_seq_cst(self.seg.mm, off + R_CURSOR, self._cursor)
+        if self.policy == "block" and load_seq_cst(self.seg.mm, OFF_WRITER_WAITING) == 1 and \
+                compare_exchange(self.seg.mm, OFF_WRITER_WAITING, 1, 0):
+            self.seg.semaphore("w").release()
+
+    def _drop(self, n: int) -> None:
+        assert self._reader is not None
+        self.drops += n
+        off = self.seg.reader_offset(self._reader) + R_DROPS
+        store_seq_cst(self.seg.mm, off, load_acquire(self.seg.mm, off) + n)
+
+    def pending(self) -> int:
+        """Messages published but not yet read by this reader (may exceed depth: those are lost)."""
+        return self.seg.published() - self._cursor
+
+    def read(self, timeout: float = 0.0, out: dict[str, np.ndarray] | None = None) -> Message | None:
+        """The next message in order, waiting up to `timeout` s for one; None if none came."""
+        if self._reader is None:
+            raise SpecError(f"channel {self.channel!r}: attached with reader=False")
+        deadline = time.monotonic() + timeout
+        while True:
+            nxt = self._cursor + 1
+            w = self.seg.published()
+            if w < nxt:
+                left = deadline - time.monotonic()
+                if left <= 0 or not self.seg.wait_for(self._reader, lambda n=nxt: self.seg.published() >= n,
+                                                      left):
+                    return None
+                continue
+            if w - nxt >= self.depth:  # lapped: those cells already hold newer messages
+                self._drop(w - self.depth + 1 - nxt)
+                nxt = w - self.depth + 1
+            msg = self.cells.read(nxt % self.depth, out)
+            if msg is None or msg.seq != nxt:  # the writer is reusing this cell: nxt is lost
+                self._drop(1)
+                self._cursor = nxt
+                self._store_cursor()
+                continue
+            self._cursor = nxt
+            self._store_cursor()
+            return msg
+
+    # ---- teardown ----------------------------------------------------------------------------
+    def close(self) -> None:
+        if self._reader is not None:
+            self.seg.release_reader(self._reader)
+            self._reader = None
+        if self._seq is not None:
+            self.seg.release_writer()
+            self._seq = None
+        self.cells.drop_views()
+        self.seg.close()
+
+    def unlink(self) -> None:
+        self.seg.unlink()
+
+    def __enter__(self) -> Ring:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.seg.owner:
+            self.unlink()
+        self.close()

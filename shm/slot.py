@@ -1,0 +1,211 @@
+"""`Slot`: latest-value channel, one writer, many readers, seqlock over N cells.
+
+The writer fills the cell after the last published one and then publishes its sequence number, so a
+reader copying the newest message has N-1 writes of slack before the writer comes back to that
+cell. A writer never waits for a reader; a reader that loses the race simply retries on the newer
+message. One cell is refused: a prototype with one cell gave its reader 2 frames/s at full speed.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from shm.cell import CellAccess, Message
+from shm.errors import TransportError
+from shm.layout import MessageSpec, unpack_meta
+from shm.segment import Segment
+
+MAX_RETRIES = 10_000
+
+
+@dataclass
+class Borrowed:
+    """Read-only views into a cell. `valid` is set when the `borrow()` block exits."""
+
+    seq: int
+    write_ns: int
+    sim_time: float
+    frame_id: int
+    meta: Any
+    arrays: dict[str, np.ndarray]
+    valid: bool | None = None
+    _check: Any = field(default=None, repr=False)
+
+    def still_valid(self) -> bool:
+        """True if the writer has not come back to this cell since the borrow began."""
+        return bool(self._check())
+
+    def age_ms(self, now_ns: int | None = None) -> float:
+        return ((now_ns if now_ns is not None else time.monotonic_ns()) - self.write_ns) / 1e6
+
+
+@dataclass
+class Loan:
+    """Writable views into the cell being written; set the header fields before the block exits."""
+
+    arrays: dict[str, np.ndarray]
+    meta: Any = None
+    sim_time: float = 0.0
+    frame_id: int = 0
+    stamp_ns: int | None = None
+    seq: int = 0
+
+
+class Slot:
+    """Latest-value channel. `create` it once; `attach` from the writer and from every reader."""
+
+    def __init__(self, seg: Segment):
+        self.seg = seg
+        self.channel = seg.channel
+        self.cells = CellAccess(seg)
+        self.n = seg.cells
+        self._seq: int | None = None  # writer's last sequence number, once it holds the role
+        self._reader: int | None = None
+        self.retries = 0  # reads discarded because the writer came back to the cell meanwhile
+
+    @classmethod
+    def create(cls, run: str, channel: str, spec: MessageSpec, cells: int = 3,
+               max_readers: int = 8) -> Slot:
+        return cls(Segment.create(run, channel, "slot", spec, cells, max_readers))
+
+    @classmethod
+    def attach(cls, run: str, channel: str, spec: MessageSpec | None = None, wait_s: float = 0.0) -> Slot:
+        return cls(Segment.attach(run, channel, "slot", spec, wait_s))
+
+    @property
+    def spec(self) -> MessageSpec:
+        return self.seg.spec
+
+    # ---- writer ------------------------------------------------------------------------------
+    def _next_seq(self) -> int:
+        if self._seq is None:
+            self.seg.claim_writer()
+            self._seq = self.seg.published()
+        return self._seq + 1
+
+    def write(self, arrays: Mapping[str, np.ndarray], meta: Any = None, *, sim_time: float = 0.0,
+              frame_id: int = 0, stamp_ns: int | None = None) -> int:
+        """Copy one message in and publish it; returns its sequence number. Never blocks."""
+        stamp = time.monotonic_ns() if stamp_ns is None else stamp_ns
+        checked = self.cells.layout.check_arrays(arrays, self.channel)
+        blob = self.cells.layout.pack_meta({} if meta is None else meta, self.channel)
+        seq = self._next_seq()
+        self.cells.write(seq % self.n, checked, seq, stamp, sim_time, frame_id, blob)
+        self._seq = seq
+        self.seg.publish(seq)
+        return seq
+
+    @contextmanager
+    def loan(self) -> Iterator[Loan]:
+        """Fill the next cell in place (no copy) and publish it when the block exits without error.
+
+        The views hold whatever the cell last carried: write every element. The stamp defaults to
+        the moment of publishing, when the data is ready.
+        """
+        seq = self._next_seq()
+        cell = seq % self.n
+        lock = self.cells.begin(cell)
+        loan = Loan(self.cells.rw_views(cell), seq=seq)
+        committed = False
+        try:
+            yield loan
+            blob = self.cells.layout.pack_meta({} if loan.meta is None else loan.meta, self.channel)
+            stamp = time.monotonic_ns() if loan.stamp_ns is None else loan.stamp_ns
+            self.cells.commit(cell, lock, seq, stamp, loan.sim_time, loan.frame_id, blob)
+            committed = True
+        finally:
+            if not committed:  # leave the cell complete-looking but unpublished
+                self.cells.commit(cell, lock, 0, 0, 0.0, 0, b"")
+        self._seq = seq
+        self.seg.publish(seq)
+
+    def release_writer(self) -> None:
+        """Give up the writer role (a hot swap hands it to another process)."""
+        self.seg.release_writer()
+        self._seq = None
+
+    def writer_alive(self) -> bool:
+        return self.seg.writer_alive()
+
+    # ---- reader ------------------------------------------------------------------------------
+    def latest_seq(self) -> int:
+        """Sequence number of the newest published message (0: none yet)."""
+        return self.seg.published()
+
+    def read(self, newer_than: int = 0, out: dict[str, np.ndarray] | None = None) -> Message | None:
+        """Copy out the newest complete message, or None if none is newer than `newer_than`."""
+        for _ in range(MAX_RETRIES):
+            p = self.seg.published()
+            if p == 0 or p <= newer_than:
+                return None
+            msg = self.cells.read(p % self.n, out)
+            if msg is not None:
+                return msg
+            self.retries += 1
+        raise TransportError(f"channel {self.channel!r}: no whole message after {MAX_RETRIES} tries")
+
+    def read_latest(self, max_age_ms: float, newer_than: int = 0) -> Message | None:
+        """Like `read`, but refuses (None) a message stamped more than `max_age_ms` ago."""
+        msg = self.read(newer_than)
+        if msg is None or msg.age_ms() > max_age_ms:
+            return None
+        return msg
+
+    @contextmanager
+    def borrow(self, newer_than: int = 0) -> Iterator[Borrowed | None]:
+        """Read-only views of the newest message without copying; check `.valid` after the block."""
+        for _ in range(MAX_RETRIES):
+            p = self.seg.published()
+            if p == 0 or p <= newer_than:
+                yield None
+                return
+            cell = p % self.n
+            v1 = self.cells.lock(cell)
+            if v1 & 1:
+                self.retries += 1
+                continue
+            seq, write_ns, sim_time, frame_id, meta = self.cells.header(cell)
+            if not self.cells.still(cell, v1):
+                self.retries += 1
+                continue
+            b = Borrowed(seq, write_ns, sim_time, frame_id, unpack_meta(meta), self.cells.ro_views(cell),
+                         _check=lambda c=cell, v=v1: self.cells.still(c, v))
+            try:
+                yield b
+            finally:
+                b.valid = b.still_valid()
+            return
+        raise TransportError(f"channel {self.channel!r}: no whole message after {MAX_RETRIES} tries")
+
+    def wait(self, newer_than: int, timeout: float) -> bool:
+        """Sleep (on a semaphore) until a message newer than `newer_than` is published."""
+        if self._reader is None:
+            self._reader = self.seg.claim_reader()
+        return self.seg.wait_for(self._reader, lambda: self.seg.published() > newer_than, timeout)
+
+    # ---- teardown ----------------------------------------------------------------------------
+    def close(self) -> None:
+        if self._reader is not None:
+            self.seg.release_reader(self._reader)
+            self._reader = None
+        if self._seq is not None:
+            self.release_writer()
+        self.cells.drop_views()
+        self.seg.close()
+
+    def unlink(self) -> None:
+        self.seg.unlink()
+
+    def __enter__(self) -> Slot:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.seg.owner:
+            self.unlink()
+        self.close()

@@ -1,0 +1,36 @@
+"""Test-wide fixtures: unique run names and the no-leftovers checks on /dev/shm."""
+
+from __future__ import annotations
+
+import itertools
+import os
+
+import pytest
+
+from shm import list_objects
+
+TEST_PREFIX = f"rtnav.pytest{os.getpid()}"
+_counter = itertools.count()
+
+
+@pytest.fixture
+def run_id() -> str:
+    """A run name no other test or process uses; every object it creates starts with TEST_PREFIX."""
+    return f"pytest{os.getpid()}-{next(_counter)}"
+
+
+@pytest.fixture(autouse=True)
+def no_leftovers_per_test(request: pytest.FixtureRequest):
+    yield
+    left = list_objects(TEST_PREFIX)
+    if left:
+        for name in left:  # clean up so one leak does not fail every later test
+            os.unlink(os.path.join("/dev/shm", name))
+        pytest.fail(f"{request.node.name} left shared-memory objects behind: {left}")
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    left = list_objects(TEST_PREFIX)
+    if left:
+        print(f"\nFAIL: the test suite left shared-memory objects behind: {left}")
+        session.exitstatus = 1
