@@ -2,13 +2,18 @@
 
 try:
     from shm._atomic import (
+        commit_publish,
         compare_exchange,
+        exchange,
         fence_acquire,
         fence_release,
         fence_seq_cst,
         fetch_add,
+        fetch_and,
+        fetch_or,
         load_acquire,
         load_seq_cst,
+        snapshot_header,
         store_release,
         store_seq_cst,
     )
@@ -18,13 +23,18 @@ except ImportError as exc:  # pragma: no cover - depends on the build step
     ) from exc
 
 __all__ = [
+    "commit_publish",
     "compare_exchange",
+    "exchange",
     "fence_acquire",
     "fence_release",
     "fence_seq_cst",
     "fetch_add",
+    "fetch_and",
+    "fetch_or",
     "load_acquire",
     "load_seq_cst",
+    "snapshot_header",
     "store_release",
     "store_seq_cst",
 ]

@@ -15,9 +15,16 @@ from typing import Any
 
 import numpy as np
 
-from shm.atomic import fence_acquire, fence_release, load_acquire, store_release
+from shm.atomic import (
+    commit_publish,
+    fence_acquire,
+    fence_release,
+    load_acquire,
+    snapshot_header,
+    store_release,
+)
 from shm.layout import CELL_HEADER_BYTES, LOCK_OFFSET, unpack_meta
-from shm.segment import Segment
+from shm.segment import OFF_PUBLISHED, OFF_WAITERS, Segment
 
 # Header after the lock word: seq, write_ns, sim_time, frame_id, meta_len, payload_bytes, spare.
 FIELDS = struct.Struct("<QQdqQQQ")
@@ -76,15 +83,25 @@ class CellAccess:
 
     def commit(self, cell: int, lock: int, seq: int, write_ns: int, sim_time: float, frame_id: int,
                meta_blob: bytes) -> None:
+        """Finish the write begun by `begin`, publish `seq` and wake the readers that wait for it."""
         base = self.bases[cell]
-        m = self.layout.meta_offset
-        self.mm[base + m : base + m + len(meta_blob)] = meta_blob
-        FIELDS.pack_into(self.mm, base + FIELDS_OFFSET, seq, write_ns, float(sim_time), int(frame_id),
-                         len(meta_blob), self.layout.payload_bytes, 0)
+        if meta_blob:
+            m = base + self.layout.meta_offset
+            self.mm[m : m + len(meta_blob)] = meta_blob
+        waiters = commit_publish(self.mm, base, lock, seq, write_ns, float(sim_time), int(frame_id),
+                                 len(meta_blob), self.layout.payload_bytes, OFF_PUBLISHED, OFF_WAITERS)
+        if waiters:
+            self.seg.wake(waiters)
+
+    def abandon(self, cell: int, lock: int) -> None:
+        """End a write that failed: the cell is marked empty (seq 0) and nothing is published."""
+        base = self.bases[cell]
+        FIELDS.pack_into(self.mm, base + FIELDS_OFFSET, 0, 0, 0.0, 0, 0, 0, 0)
         store_release(self.mm, base + LOCK_OFFSET, lock + 1)
 
     def write(self, cell: int, arrays: dict[str, np.ndarray], seq: int, write_ns: int,
               sim_time: float, frame_id: int, meta_blob: bytes) -> None:
+        """Copy a whole message into `cell` and publish it."""
         lock = self.begin(cell)
         views = self.rw_views(cell)
         for name, src in arrays.items():
@@ -92,28 +109,21 @@ class CellAccess:
         self.commit(cell, lock, seq, write_ns, sim_time, frame_id, meta_blob)
 
     # ---- reader ------------------------------------------------------------------------------
-    def lock(self, cell: int) -> int:
-        return load_acquire(self.mm, self.bases[cell] + LOCK_OFFSET)
+    def snapshot(self, cell: int) -> tuple[int, int, int, float, int, bytes] | None:
+        """(lock, seq, write_ns, sim_time, frame_id, meta bytes) copied whole, or None if busy/torn."""
+        return snapshot_header(self.mm, self.bases[cell], self.layout.meta_offset, self.layout.spec.meta_max)
 
     def still(self, cell: int, lock: int) -> bool:
         """True if `cell` was not touched since `lock` was read (everything read before is whole)."""
         fence_acquire()
         return load_acquire(self.mm, self.bases[cell] + LOCK_OFFSET) == lock
 
-    def header(self, cell: int) -> tuple[int, int, float, int, bytes]:
-        """(seq, write_ns, sim_time, frame_id, meta bytes), copied; valid only if `still` holds."""
-        base = self.bases[cell]
-        seq, write_ns, sim_time, frame_id, meta_len, _, _ = FIELDS.unpack_from(self.mm, base + FIELDS_OFFSET)
-        m = base + self.layout.meta_offset
-        meta = self.mm[m : m + min(meta_len, self.layout.spec.meta_max)]
-        return seq, write_ns, sim_time, frame_id, meta
-
     def read(self, cell: int, out: dict[str, np.ndarray] | None = None) -> Message | None:
         """Copy out a whole message, or None if the cell is busy or was rewritten while copying."""
-        v1 = self.lock(cell)
-        if v1 & 1:
+        snap = self.snapshot(cell)
+        if snap is None:
             return None
-        seq, write_ns, sim_time, frame_id, meta = self.header(cell)
+        lock, seq, write_ns, sim_time, frame_id, meta = snap
         arrays = {}
         for name, view in self.ro_views(cell).items():
             if out is not None and name in out:
@@ -121,6 +131,6 @@ class CellAccess:
                 arrays[name] = out[name]
             else:
                 arrays[name] = view.copy()
-        if not self.still(cell, v1):
+        if not self.still(cell, lock):
             return None
         return Message(seq, write_ns, sim_time, frame_id, unpack_meta(meta), arrays)

@@ -115,6 +115,7 @@ class CellLayout:
     meta_offset: int
     array_offsets: tuple[int, ...]
     size: int
+    payload_bytes: int
 
     @classmethod
     def of(cls, spec: MessageSpec) -> CellLayout:
@@ -124,11 +125,8 @@ class CellLayout:
         for a in spec.arrays:
             offsets.append(off)
             off = align_up(off + a.nbytes)
-        return cls(spec, meta_offset, tuple(offsets), align_up(max(off, CELL_HEADER_BYTES), 4096))
-
-    @property
-    def payload_bytes(self) -> int:
-        return sum(a.nbytes for a in self.spec.arrays)
+        return cls(spec, meta_offset, tuple(offsets), align_up(max(off, CELL_HEADER_BYTES), 4096),
+                   sum(a.nbytes for a in spec.arrays))
 
     def views(self, buf: memoryview | np.ndarray, base: int, writable: bool) -> dict[str, np.ndarray]:
         """numpy views of the arrays of the cell that starts at byte `base` of `buf`."""
@@ -161,6 +159,9 @@ class CellLayout:
         return out
 
     def pack_meta(self, meta: Any, channel: str) -> bytes:
+        """msgpack bytes of `meta`, refused if over the declared maximum."""
+        if meta is None:
+            return NONE_META
         try:
             blob = msgpack.packb(meta, use_bin_type=True)
         except (TypeError, ValueError, OverflowError) as exc:
@@ -171,5 +172,8 @@ class CellLayout:
         return blob
 
 
-def unpack_meta(blob: bytes | memoryview) -> Any:
-    return msgpack.unpackb(blob, raw=False)
+NONE_META = msgpack.packb(None)  # the common case, packed once
+
+
+def unpack_meta(blob: bytes) -> Any:
+    return None if blob == NONE_META else msgpack.unpackb(blob, raw=False)

@@ -66,7 +66,7 @@ class Ring:
         """Append one message; with `block`, wait up to `timeout` s for room, else RingFullTimeout."""
         stamp = time.monotonic_ns() if stamp_ns is None else stamp_ns
         checked = self.cells.layout.check_arrays(arrays, self.channel)
-        blob = self.cells.layout.pack_meta({} if meta is None else meta, self.channel)
+        blob = self.cells.layout.pack_meta(meta, self.channel)
         if self._seq is None:
             self.seg.claim_writer()
             self._seq = self.seg.published()
@@ -75,7 +75,6 @@ class Ring:
             self._wait_for_room(seq, timeout)
         self.cells.write(seq % self.depth, checked, seq, stamp, sim_time, frame_id, blob)
         self._seq = seq
-        self.seg.publish(seq)
         return seq
 
     def _room_for(self, seq: int) -> bool:
@@ -136,8 +135,7 @@ class Ring:
             w = self.seg.published()
             if w < nxt:
                 left = deadline - time.monotonic()
-                if left <= 0 or not self.seg.wait_for(self._reader, lambda n=nxt: self.seg.published() >= n,
-                                                      left):
+                if left <= 0 or not self.seg.wait_published(self._reader, nxt, left):
                     return None
                 continue
             if w - nxt >= self.depth:  # lapped: those cells already hold newer messages

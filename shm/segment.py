@@ -1,8 +1,9 @@
 """A named POSIX shared-memory segment holding one channel: header page, reader table, cells.
 
 Page 0 is the header: magic, kind, the creator's and the writer's identities (pid + start time),
-the layout as JSON, the published sequence number. Then a table of reader entries (identity,
-cursor, drop count, waiting flag), one POSIX semaphore each for wake-ups. Cells follow from 4096.
+the layout as JSON, the published sequence number, a bitmask of readers waiting for a wake-up.
+Then a table of reader entries (identity, cursor, drop count), one POSIX semaphore each for
+wake-ups. Cells follow from 4096.
 """
 
 from __future__ import annotations
@@ -15,21 +16,22 @@ from typing import Any
 
 import posix_ipc
 
-from shm.atomic import compare_exchange, load_acquire, load_seq_cst, store_release, store_seq_cst
+from shm.atomic import compare_exchange, fetch_and, fetch_or, load_acquire, load_seq_cst, store_release
 from shm.errors import ChannelNotFound, LayoutMismatch, ReadersFull, SpecError, WriterConflict
 from shm.layout import CellLayout, MessageSpec
 from shm.liveness import identity_alive, identity_pid, self_word
 from shm.names import segment_name, semaphore_name
 
 MAGIC = int.from_bytes(b"RTNAVSH1", "little")
-OFF_MAGIC, OFF_KIND, OFF_CREATOR, OFF_WRITER, OFF_LAYOUT_LEN, OFF_PUBLISHED, OFF_WRITER_WAITING = (
-    0, 8, 16, 24, 32, 40, 48)
+(OFF_MAGIC, OFF_KIND, OFF_CREATOR, OFF_WRITER, OFF_LAYOUT_LEN, OFF_PUBLISHED, OFF_WRITER_WAITING,
+ OFF_WAITERS) = (0, 8, 16, 24, 32, 40, 48, 56)
 OFF_LAYOUT = 128
 LAYOUT_MAX = 2048 - OFF_LAYOUT
 OFF_READERS = 2048
 READER_ENTRY = 64
-MAX_READERS = (4096 - OFF_READERS) // READER_ENTRY
-R_IDENT, R_CURSOR, R_DROPS, R_WAITING = 0, 8, 16, 24
+MAX_READERS = (4096 - OFF_READERS) // READER_ENTRY  # 32: one bit each in the waiters mask
+MASK64 = (1 << 64) - 1
+R_IDENT, R_CURSOR, R_DROPS = 0, 8, 16
 OFF_CELLS = 4096
 KINDS = {"slot": 1, "ring": 2}
 
@@ -51,6 +53,7 @@ class Segment:
         self.policy: str = layout_doc.get("policy", "overwrite")
         self.creator = load_acquire(mm, OFF_CREATOR)
         self._sems: dict[str, posix_ipc.Semaphore] = {}
+        self._rsems: list[posix_ipc.Semaphore | None] = [None] * self.max_readers
         self.closed = False
 
     # ---- creation and attachment -------------------------------------------------------------
@@ -171,10 +174,6 @@ class Segment:
     def published(self) -> int:
         return load_acquire(self.mm, OFF_PUBLISHED)
 
-    def publish(self, seq: int) -> None:
-        store_seq_cst(self.mm, OFF_PUBLISHED, seq)
-        self.notify_readers()
-
     # ---- reader entries --------------------------------------------------------------------------
     def reader_offset(self, index: int) -> int:
         return OFF_READERS + index * READER_ENTRY
@@ -186,7 +185,6 @@ class Segment:
             cur = load_acquire(self.mm, off + R_IDENT)
             if (cur == 0 or not identity_alive(cur)) and compare_exchange(self.mm, off + R_IDENT, cur, me):
                 store_release(self.mm, off + R_DROPS, 0)
-                store_release(self.mm, off + R_WAITING, 0)
                 return i
         raise ReadersFull(f"channel {self.channel!r}: all {self.max_readers} reader entries are taken")
 
@@ -214,30 +212,47 @@ class Segment:
             self._sems[tag] = sem
         return sem
 
-    def notify_readers(self) -> None:
-        """Wake every reader that said it is waiting (the flag keeps idle semaphores from piling up)."""
-        for i in range(self.max_readers):
-            off = self.reader_offset(i)
-            if load_seq_cst(self.mm, off + R_WAITING) == 1 and compare_exchange(
-                    self.mm, off + R_WAITING, 1, 0):
-                self.semaphore(f"r{i}").release()
+    def _reader_sem(self, index: int) -> posix_ipc.Semaphore:
+        sem = self._rsems[index]
+        if sem is None:
+            sem = self._rsems[index] = self.semaphore(f"r{index}")
+        return sem
 
-    def wait_for(self, index: int, ready: Any, timeout: float) -> bool:
-        """Block reader `index` until `ready()` is true or `timeout` seconds pass; no polling."""
-        off = self.reader_offset(index) + R_WAITING
+    def wake(self, waiters: int) -> None:
+        """Post the semaphore of every reader whose bit is set in `waiters` (taken by the writer)."""
+        while waiters:
+            low = waiters & -waiters
+            self._reader_sem(low.bit_length() - 1).release()
+            waiters ^= low
+
+    def wait_published(self, index: int, at_least: int, timeout: float) -> bool:
+        """Block reader `index` until message `at_least` is published or `timeout` s pass; no polling.
+
+        The reader sets its bit, then re-checks; the writer publishes, then takes the bitmask. Both
+        are sequentially consistent, so either the reader sees the message or the writer sees the bit.
+        """
+        mm = self.mm
+        if load_acquire(mm, OFF_PUBLISHED) >= at_least:
+            return True
+        bit = 1 << index
+        sem = self._reader_sem(index)
         deadline = time.monotonic() + timeout
-        sem = self.semaphore(f"r{index}")
         while True:
-            store_seq_cst(self.mm, off, 1)
-            if ready():
-                store_seq_cst(self.mm, off, 0)
+            fetch_or(mm, OFF_WAITERS, bit)
+            if load_seq_cst(mm, OFF_PUBLISHED) >= at_least:
+                fetch_and(mm, OFF_WAITERS, ~bit & MASK64)
                 return True
             left = deadline - time.monotonic()
-            if left <= 0:
-                store_seq_cst(self.mm, off, 0)
-                return False
-            with contextlib.suppress(posix_ipc.BusyError):
+            try:
+                if left <= 0:
+                    raise posix_ipc.BusyError
                 sem.acquire(left)
+            except posix_ipc.BusyError:
+                fetch_and(mm, OFF_WAITERS, ~bit & MASK64)
+                return load_acquire(mm, OFF_PUBLISHED) >= at_least
+            # Posted: the writer took our bit. (A stale post from an earlier timeout loops again.)
+            if load_acquire(mm, OFF_PUBLISHED) >= at_least:
+                return True
 
     # ---- teardown ----------------------------------------------------------------------------
     def close(self) -> None:
@@ -248,6 +263,7 @@ class Segment:
         for sem in self._sems.values():
             sem.close()
         self._sems.clear()
+        self._rsems = [None] * self.max_readers
         with contextlib.suppress(BufferError):  # a live borrowed view keeps the map until GC
             self.mm.close()
 

@@ -24,7 +24,7 @@ from shm.segment import Segment
 MAX_RETRIES = 10_000
 
 
-@dataclass
+@dataclass(slots=True)
 class Borrowed:
     """Read-only views into a cell. `valid` is set when the `borrow()` block exits."""
 
@@ -34,15 +34,36 @@ class Borrowed:
     frame_id: int
     meta: Any
     arrays: dict[str, np.ndarray]
+    _cells: CellAccess = field(repr=False)
+    _cell: int = field(repr=False)
+    _lock: int = field(repr=False)
     valid: bool | None = None
-    _check: Any = field(default=None, repr=False)
 
     def still_valid(self) -> bool:
         """True if the writer has not come back to this cell since the borrow began."""
-        return bool(self._check())
+        return self._cells.still(self._cell, self._lock)
 
     def age_ms(self, now_ns: int | None = None) -> float:
         return ((now_ns if now_ns is not None else time.monotonic_ns()) - self.write_ns) / 1e6
+
+
+class _BorrowBlock:
+    """The `with` block of `Slot.borrow` (a plain class: cheaper than a generator on the hot path)."""
+
+    __slots__ = ("borrowed", "newer_than", "slot")
+
+    def __init__(self, slot: Slot, newer_than: int):
+        self.slot = slot
+        self.newer_than = newer_than
+        self.borrowed: Borrowed | None = None
+
+    def __enter__(self) -> Borrowed | None:
+        self.borrowed = self.slot._borrow(self.newer_than)
+        return self.borrowed
+
+    def __exit__(self, *exc: object) -> None:
+        if self.borrowed is not None:
+            self.borrowed.valid = self.borrowed.still_valid()
 
 
 @dataclass
@@ -94,11 +115,10 @@ class Slot:
         """Copy one message in and publish it; returns its sequence number. Never blocks."""
         stamp = time.monotonic_ns() if stamp_ns is None else stamp_ns
         checked = self.cells.layout.check_arrays(arrays, self.channel)
-        blob = self.cells.layout.pack_meta({} if meta is None else meta, self.channel)
+        blob = self.cells.layout.pack_meta(meta, self.channel)
         seq = self._next_seq()
         self.cells.write(seq % self.n, checked, seq, stamp, sim_time, frame_id, blob)
         self._seq = seq
-        self.seg.publish(seq)
         return seq
 
     @contextmanager
@@ -112,18 +132,15 @@ class Slot:
         cell = seq % self.n
         lock = self.cells.begin(cell)
         loan = Loan(self.cells.rw_views(cell), seq=seq)
-        committed = False
         try:
             yield loan
-            blob = self.cells.layout.pack_meta({} if loan.meta is None else loan.meta, self.channel)
-            stamp = time.monotonic_ns() if loan.stamp_ns is None else loan.stamp_ns
-            self.cells.commit(cell, lock, seq, stamp, loan.sim_time, loan.frame_id, blob)
-            committed = True
-        finally:
-            if not committed:  # leave the cell complete-looking but unpublished
-                self.cells.commit(cell, lock, 0, 0, 0.0, 0, b"")
+            blob = self.cells.layout.pack_meta(loan.meta, self.channel)
+        except BaseException:
+            self.cells.abandon(cell, lock)
+            raise
+        stamp = time.monotonic_ns() if loan.stamp_ns is None else loan.stamp_ns
+        self.cells.commit(cell, lock, seq, stamp, loan.sim_time, loan.frame_id, blob)
         self._seq = seq
-        self.seg.publish(seq)
 
     def release_writer(self) -> None:
         """Give up the writer role (a hot swap hands it to another process)."""
@@ -157,37 +174,31 @@ class Slot:
             return None
         return msg
 
-    @contextmanager
-    def borrow(self, newer_than: int = 0) -> Iterator[Borrowed | None]:
-        """Read-only views of the newest message without copying; check `.valid` after the block."""
+    def borrow(self, newer_than: int = 0) -> _BorrowBlock:
+        """`with slot.borrow() as b:` read-only views of the newest message, no copy (None if none
+        is newer than `newer_than`); after the block, `b.valid` says whether it stayed whole."""
+        return _BorrowBlock(self, newer_than)
+
+    def _borrow(self, newer_than: int) -> Borrowed | None:
         for _ in range(MAX_RETRIES):
             p = self.seg.published()
             if p == 0 or p <= newer_than:
-                yield None
-                return
+                return None
             cell = p % self.n
-            v1 = self.cells.lock(cell)
-            if v1 & 1:
+            snap = self.cells.snapshot(cell)
+            if snap is None:
                 self.retries += 1
                 continue
-            seq, write_ns, sim_time, frame_id, meta = self.cells.header(cell)
-            if not self.cells.still(cell, v1):
-                self.retries += 1
-                continue
-            b = Borrowed(seq, write_ns, sim_time, frame_id, unpack_meta(meta), self.cells.ro_views(cell),
-                         _check=lambda c=cell, v=v1: self.cells.still(c, v))
-            try:
-                yield b
-            finally:
-                b.valid = b.still_valid()
-            return
+            lock, seq, write_ns, sim_time, frame_id, meta = snap
+            return Borrowed(seq, write_ns, sim_time, frame_id, unpack_meta(meta), self.cells.ro_views(cell),
+                            self.cells, cell, lock)
         raise TransportError(f"channel {self.channel!r}: no whole message after {MAX_RETRIES} tries")
 
     def wait(self, newer_than: int, timeout: float) -> bool:
         """Sleep (on a semaphore) until a message newer than `newer_than` is published."""
         if self._reader is None:
             self._reader = self.seg.claim_reader()
-        return self.seg.wait_for(self._reader, lambda: self.seg.published() > newer_than, timeout)
+        return self.seg.wait_published(self._reader, newer_than + 1, timeout)
 
     # ---- teardown ----------------------------------------------------------------------------
     def close(self) -> None:

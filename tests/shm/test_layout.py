@@ -6,7 +6,7 @@ import mmap
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -19,16 +19,19 @@ DTYPES = ["bool", "uint8", "int8", "uint16", "int16", "uint32", "int32", "uint64
 
 
 class FakeSegment:
-    """Just enough of a Segment for CellAccess: an anonymous mapping with two cells."""
+    """Just enough of a Segment for CellAccess: an anonymous mapping, a header page, two cells."""
 
     def __init__(self, spec: MessageSpec):
         self.spec = spec
         self.layout = CellLayout.of(spec)
         self.cells = 2
-        self.mm = mmap.mmap(-1, self.layout.size * 2)
+        self.mm = mmap.mmap(-1, 4096 + self.layout.size * 2)
 
     def cell_base(self, i: int) -> int:
-        return i * self.layout.size
+        return 4096 + i * self.layout.size
+
+    def wake(self, waiters: int) -> None:
+        assert waiters == 0
 
 
 array_specs = st.builds(
@@ -57,9 +60,10 @@ def test_any_spec_round_trips_exactly(spec: MessageSpec, data: st.DataObject) ->
     arrays = {a.name: data.draw(hnp.arrays(np.dtype(a.dtype), a.shape)) for a in spec.arrays}
     meta = data.draw(meta_values)
     layout = CellLayout.of(spec)
-    blob = layout.pack_meta(meta, "c")
-    if len(blob) > spec.meta_max:
-        return
+    try:
+        blob = layout.pack_meta(meta, "c")
+    except MessageError:
+        assume(False)  # over the declared maximum: refused, tested below
     cells = CellAccess(FakeSegment(spec))
     cells.write(1, layout.check_arrays(arrays, "c"), 5, 123, 2.5, -7, blob)
     msg = cells.read(1)
