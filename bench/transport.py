@@ -146,12 +146,12 @@ WRITER = {"memcpy": "-", "slot.read": "write()", "slot.borrow": "loan()", "ring"
           "mp.queue": "put()", "mp.pipe": "send()", "zmq": "send(copy=False)"}
 
 
-def ratios(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def ratios(results: list[dict[str, Any]], sizes: list[int], modes: list[str]) -> list[dict[str, Any]]:
     """The target comparisons, per size and mode (lower latency is better: ratio = them / us)."""
     by = {(r["name"], r["bytes"], r["mode"]): r for r in results}
     out = []
-    for size in SIZES:
-        for mode in MODES:
+    for size in sizes:
+        for mode in modes:
             def p50(n: str, s: int = size, m: str = mode) -> float:
                 return by[(n, s, m)]["p50_us"]
             out.append({"bytes": size, "mode": mode,
@@ -166,22 +166,34 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.transport", description=__doc__.split("\n")[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     ap.add_argument("--seconds", type=float, default=2.0, help="measured seconds per case (default 2)")
+    ap.add_argument("--sizes", default=",".join(map(str, SIZES)),
+                    help="message sizes in bytes, comma-separated (above 1.3 MB adds a depth image)")
+    ap.add_argument("--modes", default=",".join(MODES), help="writer modes: 30hz, max or both")
     args = ap.parse_args(argv)
     if args.seconds <= 0:
         print(f"bench.transport: --seconds {args.seconds}: expected a positive number", file=sys.stderr)
         return 2
+    try:
+        sizes = [int(x) for x in args.sizes.split(",")]
+    except ValueError:
+        print(f"bench.transport: --sizes {args.sizes!r}: expected integers", file=sys.stderr)
+        return 2
+    modes = args.modes.split(",")
+    if any(s not in SIZES for s in sizes) or any(m not in MODES for m in modes):
+        print(f"bench.transport: --sizes must be among {SIZES} and --modes among {MODES}", file=sys.stderr)
+        return 2
     run = f"bench{os.getpid()}"
     sweep_stale()
     results = []
-    for size in SIZES:
-        for mode in MODES:
+    for size in sizes:
+        for mode in modes:
             for name in CASES:
                 if not args.json:
                     print(f"  {name:<12} {size / 1e6:.1f} MB {mode:<5} ...", file=sys.stderr, flush=True)
                 r = run_case(name, size, mode, args.seconds, run)
                 results.append({"name": name, "bytes": size, "mode": mode, "writer": WRITER[name], **r})
-    rat = ratios(results)
-    floors = [run_wake_floor(mode, args.seconds, run) for mode in MODES]
+    rat = ratios(results, sizes, modes)
+    floors = [run_wake_floor(mode, args.seconds, run) for mode in modes]
     if args.json:
         print(json.dumps({"bench": "transport", "machine": machine(), "seconds_per_case": args.seconds,
                           "results": results, "ratios": rat, "wake_floor": floors}, indent=1))
