@@ -8,6 +8,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from pipeline.textable import table
+
+__all__ = ["machine", "percentiles", "table"]
+
 
 def percentiles(samples: Sequence[float], qs: Sequence[float] = (50, 99)) -> list[float]:
     """Percentiles of `samples` (NaN when there are none, so a missing figure never looks good)."""
@@ -25,15 +29,3 @@ def machine() -> dict[str, object]:
         pass
     return {"cpus": os.cpu_count(), "cpu": cpu, "python": platform.python_version(),
             "kernel": platform.release()}
-
-
-def table(rows: list[dict], columns: list[tuple[str, str, str]]) -> str:
-    """Plain-text table; `columns` are (key, heading, format spec)."""
-    cells = [[h for _, h, _ in columns]]
-    for r in rows:
-        cells.append([("-" if r.get(k) is None else format(r[k], f)) for k, _, f in columns])
-    widths = [max(len(c[i]) for c in cells) for i in range(len(columns))]
-    lines = ["  ".join(c[i].rjust(widths[i]) if i else c[i].ljust(widths[i]) for i in range(len(columns)))
-             for c in cells]
-    lines.insert(1, "-" * len(lines[0]))
-    return "\n".join(lines)

@@ -68,14 +68,22 @@ class Ring:
         checked = self.cells.layout.check_arrays(arrays, self.channel)
         blob = self.cells.layout.pack_meta(meta, self.channel)
         if self._seq is None:
-            self.seg.claim_writer()
-            self._seq = self.seg.published()
-        seq = self._seq + 1
+            self.claim_writer()
+        seq = self._seq + 1  # type: ignore[operator]
         if self.policy == "block":
             self._wait_for_room(seq, timeout)
         self.cells.write(seq % self.depth, checked, seq, stamp, sim_time, frame_id, blob)
         self._seq = seq
         return seq
+
+    def claim_writer(self) -> None:
+        """Take the writer role now (WriterConflict while another live process holds it)."""
+        self.seg.claim_writer()
+        self._seq = self.seg.published()
+
+    def release_writer(self) -> None:
+        self.seg.release_writer()
+        self._seq = None
 
     def _room_for(self, seq: int) -> bool:
         oldest_needed = seq - self.depth  # the message whose cell `seq` reuses
@@ -157,8 +165,7 @@ class Ring:
             self.seg.release_reader(self._reader)
             self._reader = None
         if self._seq is not None:
-            self.seg.release_writer()
-            self._seq = None
+            self.release_writer()
         self.cells.drop_views()
         self.seg.close()
 

@@ -104,11 +104,16 @@ class Slot:
         return self.seg.spec
 
     # ---- writer ------------------------------------------------------------------------------
+    def claim_writer(self) -> None:
+        """Take the writer role now (WriterConflict while another live process holds it); the
+        sequence continues from the last published message."""
+        self.seg.claim_writer()
+        self._seq = self.seg.published()
+
     def _next_seq(self) -> int:
         if self._seq is None:
-            self.seg.claim_writer()
-            self._seq = self.seg.published()
-        return self._seq + 1
+            self.claim_writer()
+        return self._seq + 1  # type: ignore[operator]
 
     def write(self, arrays: Mapping[str, np.ndarray], meta: Any = None, *, sim_time: float = 0.0,
               frame_id: int = 0, stamp_ns: int | None = None) -> int:

@@ -1,0 +1,75 @@
+"""Creating a graph's channels (supervisor side) and attaching a stage to them (stage side)."""
+
+from __future__ import annotations
+
+import contextlib
+import time
+
+from pipeline.graph import ChannelDecl, Graph
+from shm import Ring, Slot, WriterConflict
+
+Channel = Slot | Ring
+
+
+def create_channel(run: str, name: str, decl: ChannelDecl) -> Channel:
+    spec = decl.message_spec()
+    if decl.kind == "slot":
+        return Slot.create(run, name, spec, cells=decl.cells, max_readers=decl.max_readers)
+    return Ring.create(run, name, spec, depth=decl.depth, policy=decl.policy, max_readers=decl.max_readers)
+
+
+def create_graph_channels(run: str, graph: Graph) -> dict[str, Channel]:
+    """Create every channel of the graph; on failure, unlink the ones already made."""
+    made: dict[str, Channel] = {}
+    try:
+        for name, decl in graph.channels.items():
+            made[name] = create_channel(run, name, decl)
+    except BaseException:
+        close_and_unlink(made.values())
+        raise
+    return made
+
+
+def close_and_unlink(channels: object) -> None:
+    for ch in list(channels):  # type: ignore[call-overload]
+        with contextlib.suppress(Exception):
+            ch.unlink()
+        with contextlib.suppress(Exception):
+            ch.close()
+
+
+def attach_stage_channels(run: str, graph: Graph, stage: str) -> tuple[dict[str, Channel], dict[str, Channel]]:
+    """Readers for the stage's reads and writer handles for its writes (the writer role is claimed on
+    the first write, or explicitly with `claim_writers`)."""
+    decl = graph.stages[stage]
+    readers: dict[str, Channel] = {}
+    writers: dict[str, Channel] = {}
+    for ch in decl.reads:
+        cd = graph.channels[ch]
+        spec = cd.message_spec()
+        readers[ch] = Slot.attach(run, ch, spec) if cd.kind == "slot" else Ring.attach(run, ch, spec)
+    for ch in decl.writes:
+        cd = graph.channels[ch]
+        spec = cd.message_spec()
+        writers[ch] = (Slot.attach(run, ch, spec) if cd.kind == "slot"
+                       else Ring.attach(run, ch, spec, reader=False))
+    return readers, writers
+
+
+def claim_writers(writers: dict[str, Channel], timeout: float) -> None:
+    """Take the writer role of every output, waiting for a previous holder (hot swap) to let go."""
+    deadline = time.monotonic() + timeout
+    for w in writers.values():
+        while True:
+            try:
+                w.claim_writer()
+                break
+            except WriterConflict:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.0005)
+
+
+def release_writers(writers: dict[str, Channel]) -> None:
+    for w in writers.values():
+        w.release_writer()

@@ -1,0 +1,144 @@
+"""Command line of the runtime (contract): run, check, status, swap, stop, profile.
+
+Every user mistake ends in one line on stderr and exit code 2; no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from pipeline.checks import check_graph
+from pipeline.control import request
+from pipeline.errors import UserError
+from pipeline.graph import Graph, load_graph
+from pipeline.profile import format_table
+from pipeline.runfolder import new_run_dir, read_json, resolve_run
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2, like every other user error
+        raise UserError(f"{self.prog}: {message}")
+
+
+def load_checked(path: str, clock: str | None = None) -> Graph:
+    graph = load_graph(path).with_clock(clock)
+    check_graph(graph, path)
+    return graph
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    graph = load_checked(args.graph)
+    print(f"{args.graph}: ok ({len(graph.stages)} stages, {len(graph.channels)} channels, clock {graph.clock})")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from pipeline.supervisor import Supervisor
+
+    if args.duration is not None and args.duration <= 0:
+        raise UserError(f"--duration {args.duration:g}: expected a positive number of seconds")
+    graph = load_checked(args.graph, args.clock)
+    run_dir = new_run_dir(args.out)
+    print(f"run folder: {run_dir}", flush=True)
+    summary = Supervisor(graph, args.graph, run_dir).run(args.duration)
+    print(f"stopped: {summary['stop_reason']} after {summary['duration_s']:.1f} s; "
+          f"supervisor CPU {summary['supervisor_cpu_pct']:.2f}% of one core")
+    for name, s in summary["stages"].items():
+        if s["ended"] and s["ended"] != "stopped":
+            print(f"stage {name}: {s['ended']}")
+    print(format_table(read_json(run_dir / "profile.json")))
+    return 0
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    reply = request(resolve_run(args.run), {"cmd": "status"})
+    if not reply.get("ok"):
+        raise UserError(reply.get("error", "status failed"))
+    reply.pop("ok")
+    if args.json:
+        print(json.dumps(reply, indent=1))
+        return 0
+    print(f"run {reply['run']}")
+    for name, s in reply["stages"].items():
+        hz = f"{s['achieved_hz']:.1f} Hz" if s["achieved_hz"] is not None else "-"
+        print(f"  {name:<16} {s['state']:<10} pid {s['pid'] or '-':<8} {hz:>9}  restarts {s['restarts']}  "
+              f"{s['impl']}")
+    return 0
+
+
+def cmd_swap(args: argparse.Namespace) -> int:
+    reply = request(resolve_run(args.run), {"cmd": "swap", "stage": args.stage, "impl": args.impl},
+                    timeout=150)
+    if not reply.get("ok"):
+        raise UserError(f"swap {args.stage}: {reply.get('error')}")
+    gap = f"{reply['gap_ms']:.1f} ms" if reply.get("gap_ms") is not None else "unknown"
+    print(f"swapped {args.stage}: {reply['from_impl']} -> {reply['impl']}; setup {reply['setup_s']:.2f} s "
+          f"(hidden), output gap {gap}")
+    return 0
+
+
+def cmd_stop(args: argparse.Namespace) -> int:
+    reply = request(resolve_run(args.run), {"cmd": "stop"})
+    if not reply.get("ok"):
+        raise UserError(reply.get("error", "stop failed"))
+    print("stopping")
+    return 0
+
+
+def cmd_profile(args: argparse.Namespace) -> int:
+    from pipeline.plots import plot_blind_gaps, plot_timeline
+
+    run = resolve_run(args.run)
+    profile = read_json(run / "profile.json")
+    print(format_table(profile))
+    plot_timeline(read_json(run / "trace.json"), run / "timeline.png")
+    plot_blind_gaps(profile, run / "blind_gaps.png")
+    print(f"plots: {run / 'timeline.png'}, {run / 'blind_gaps.png'}")
+    return 0
+
+
+def build_parser() -> Parser:
+    p = Parser(prog="python -m pipeline", description="RTNav dataflow runtime")
+    sub = p.add_subparsers(dest="verb", required=True, parser_class=Parser)
+    r = sub.add_parser("run", help="run a graph file under the supervisor")
+    r.add_argument("graph")
+    r.add_argument("--out", help="run folder (default: a new folder under runs/)")
+    r.add_argument("--duration", type=float, help="seconds to run (default: until stopped)")
+    r.add_argument("--clock", choices=["real", "sync"], help="override the graph's clock")
+    r.set_defaults(fn=cmd_run)
+    c = sub.add_parser("check", help="validate a graph file and its implementations")
+    c.add_argument("graph")
+    c.set_defaults(fn=cmd_check)
+    s = sub.add_parser("status", help="stages of a running pipeline")
+    s.add_argument("run", nargs="?", help="run folder (default: runs/latest)")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(fn=cmd_status)
+    w = sub.add_parser("swap", help="hot-swap a stage's implementation")
+    w.add_argument("run")
+    w.add_argument("stage")
+    w.add_argument("impl", help="module:Class")
+    w.set_defaults(fn=cmd_swap)
+    t = sub.add_parser("stop", help="stop a running pipeline")
+    t.add_argument("run", nargs="?")
+    t.set_defaults(fn=cmd_stop)
+    f = sub.add_parser("profile", help="profile table and plots of a run folder")
+    f.add_argument("run", nargs="?")
+    f.set_defaults(fn=cmd_profile)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        return args.fn(args)
+    except UserError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

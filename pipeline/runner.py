@@ -1,0 +1,175 @@
+"""The stage loop: timer or trigger, inputs, `step`, publishing, budget accounting, spans, heartbeat.
+
+The same runner drives a stage in its own process (pipeline.stage_process) and in the
+single-process runner (pipeline.local), so what is tested in one is what runs in the other.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+from pipeline.graph import StageDecl
+from pipeline.internal import FLAG_BUDGET_MISS, FLAG_NO_INPUT
+from pipeline.stage import Inputs, Out, Outputs, Stage
+from pipeline.timer import Ticker
+from pipeline.tracing import SpanRecorder
+from shm import Message, Ring, RingFullTimeout, Slot
+
+POLL_S = 0.05  # how often a waiting stage looks at its control channel and heartbeats
+HEARTBEAT_S = 0.1
+BLOCK_TIMEOUT_S = 0.5  # the longest a stage waits on a full `block` ring before dropping its output
+
+
+class StageError(RuntimeError):
+    """A stage broke the contract (wrote a channel it does not declare, returned a wrong type)."""
+
+
+@dataclass
+class RunnerStats:
+    steps: int = 0
+    budget_misses: int = 0
+    publish_timeouts: int = 0
+    first_out_ns: int = 0
+    last_out_ns: int = 0
+
+
+class StageRunner:
+    def __init__(self, name: str, decl: StageDecl, stage: Stage, readers: dict[str, Slot | Ring],
+                 writers: dict[str, Slot | Ring], recorder: SpanRecorder,
+                 heartbeat: Callable[[StageRunner], None] | None = None):
+        self.name = name
+        self.decl = decl
+        self.stage = stage
+        self.readers = readers
+        self.writers = writers
+        self.recorder = recorder
+        self.heartbeat_fn = heartbeat
+        self.primary = decl.trigger or (decl.reads[0] if decl.reads else None)
+        self.budget_ns = int(decl.budget_ms * 1e6)
+        self.stats = RunnerStats()
+        self.ticker = Ticker(decl.rate_hz) if decl.rate_hz else None
+        self._cache: dict[str, Message] = {}
+        self._last_trigger_seq = 0
+        self._last_heartbeat = 0.0
+        self._missed_reported = 0
+
+    # ---- inputs and outputs ----------------------------------------------------------------------
+    def read_inputs(self, trigger_msgs: list[Message] | None = None) -> tuple[Inputs, Message | None]:
+        inputs: Inputs = {}
+        for ch, r in self.readers.items():
+            if isinstance(r, Ring):
+                msgs = list(trigger_msgs) if trigger_msgs and ch == self.decl.trigger else []
+                while len(msgs) < r.depth and (m := r.read()) is not None:
+                    msgs.append(m)
+                inputs[ch] = msgs
+            else:
+                cached = self._cache.get(ch)
+                if cached is None or r.latest_seq() != cached.seq:  # copy only what is new
+                    m = r.read()
+                    if m is not None:
+                        self._cache[ch] = cached = m
+                inputs[ch] = cached
+        primary = inputs.get(self.primary) if self.primary else None
+        if isinstance(primary, list):
+            primary = primary[-1] if primary else None
+        return inputs, primary
+
+    def publish(self, outputs: Outputs | None, primary: Message | None) -> int:
+        if outputs is None:
+            return 0
+        if not isinstance(outputs, Mapping):
+            raise StageError(f"stage {self.name!r}: step() returned {type(outputs).__name__}, expected a "
+                             "dict of channel -> Out or None")
+        first_seq = 0
+        for ch, out in outputs.items():
+            w = self.writers.get(ch)
+            if w is None:
+                raise StageError(f"stage {self.name!r}: step() wrote channel {ch!r}, which is not in its "
+                                 f"writes {self.decl.writes}")
+            if not isinstance(out, Out):
+                out = Out(out)
+            sim_time = out.sim_time if out.sim_time is not None else (primary.sim_time if primary else 0.0)
+            frame_id = out.frame_id if out.frame_id is not None else (primary.frame_id if primary else 0)
+            try:
+                if isinstance(w, Ring):
+                    seq = w.write(out.arrays, out.meta, sim_time=sim_time, frame_id=frame_id,
+                                  timeout=BLOCK_TIMEOUT_S)
+                else:
+                    seq = w.write(out.arrays, out.meta, sim_time=sim_time, frame_id=frame_id)
+            except RingFullTimeout:
+                self.stats.publish_timeouts += 1
+                continue
+            first_seq = first_seq or seq
+        if first_seq:
+            now = time.monotonic_ns()
+            self.stats.first_out_ns = self.stats.first_out_ns or now
+            self.stats.last_out_ns = now
+        return first_seq
+
+    # ---- one step --------------------------------------------------------------------------------
+    def step_once(self, trigger_msgs: list[Message] | None = None) -> None:
+        t0 = time.monotonic_ns()
+        inputs, primary = self.read_inputs(trigger_msgs)
+        outputs = self.stage.step(inputs)
+        out_seq = self.publish(outputs, primary)
+        t1 = time.monotonic_ns()
+        flags = 0
+        if t1 - t0 > self.budget_ns:
+            flags |= FLAG_BUDGET_MISS
+            self.stats.budget_misses += 1
+        if primary is None and self.primary is not None:
+            flags |= FLAG_NO_INPUT
+        self.stats.steps += 1
+        missed = self.ticker.missed if self.ticker else 0
+        self.recorder.record(t0, t1, primary.seq if primary else 0, primary.write_ns if primary else 0,
+                             out_seq, flags, missed - self._missed_reported)
+        self._missed_reported = missed
+        if primary is not None:
+            self._last_trigger_seq = max(self._last_trigger_seq, primary.seq)
+
+    def wait_and_step(self) -> bool:
+        """Wait (at most POLL_S) for the next tick or trigger and step; False if nothing was due."""
+        if self.ticker is not None:
+            if not self.ticker.wait(POLL_S):
+                return False
+            self.step_once()
+            return True
+        r = self.readers[self.decl.trigger]  # type: ignore[index]
+        if isinstance(r, Ring):
+            m = r.read(timeout=POLL_S)
+            if m is None:
+                return False
+            self.step_once([m])
+            return True
+        if not r.wait(self._last_trigger_seq, POLL_S):
+            return False
+        self.step_once()
+        return True
+
+    def tick_housekeeping(self) -> None:
+        self.recorder.maybe_flush()
+        now = time.monotonic()
+        if self.heartbeat_fn is not None and now - self._last_heartbeat >= HEARTBEAT_S:
+            self._last_heartbeat = now
+            self.heartbeat_fn(self)
+
+    def run(self, command: Callable[[], str | None]) -> str:
+        """Loop until `command()` returns a command (e.g. 'stop' or 'yield'); returns it."""
+        if self.ticker is not None:
+            self.ticker = Ticker(self.decl.rate_hz)  # type: ignore[arg-type]
+        while True:
+            cmd = command()
+            if cmd is not None:
+                self.recorder.flush()
+                return cmd
+            self.wait_and_step()
+            self.tick_housekeeping()
+
+    @property
+    def missed_ticks(self) -> int:
+        return self.ticker.missed if self.ticker else 0
+
+    def reader_drops(self) -> int:
+        return sum(r.drops for r in self.readers.values() if isinstance(r, Ring))

@@ -1,0 +1,140 @@
+"""Hosting one stage inside its process: attach, setup, wait for the go, run, report, tear down.
+
+The stage talks to the supervisor only through shared memory: it writes its status slot (state,
+counters, heartbeat) and reads its control slot (`run`, `yield`, `stop`).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+import time
+import traceback
+from collections.abc import Callable
+from typing import Any
+
+from pipeline.channels import attach_stage_channels, claim_writers, release_writers
+from pipeline.graph import Graph
+from pipeline.impl import resolve_impl, validate_params
+from pipeline.internal import (
+    CONTROL_SPEC,
+    STATUS_SPEC,
+    TRACE_SPEC,
+    control_channel,
+    status_channel,
+    trace_channel,
+)
+from pipeline.runner import POLL_S, StageRunner
+from pipeline.stage import StageContext
+from pipeline.tracing import SpanRecorder
+from shm import Ring, Slot
+
+CLAIM_TIMEOUT_S = 5.0
+
+
+class Host:
+    def __init__(self, spec: dict[str, Any], signalled: Callable[[], bool]):
+        self.spec = spec
+        self.signalled = signalled
+        self.graph = Graph.model_validate(spec["graph"])
+        self.name: str = spec["stage"]
+        self.gen: int = spec["gen"]
+        self.run_id: str = spec["run"]
+        self.parent: int = spec["supervisor_pid"]
+        self.decl = self.graph.stages[self.name]
+        self.status = Slot.attach(self.run_id, status_channel(self.name, self.gen), STATUS_SPEC)
+        self.control = Slot.attach(self.run_id, control_channel(self.name, self.gen), CONTROL_SPEC)
+        self.trace = Ring.attach(self.run_id, trace_channel(self.name, self.gen), TRACE_SPEC, reader=False)
+        self._last_ctl = 0
+        self.runner: StageRunner | None = None
+        self.setup_s = 0.0
+        self.state = "setup"
+        self.error = ""
+
+    def report(self, state: str | None = None, runner: StageRunner | None = None) -> None:
+        if state is not None:
+            self.state = state
+        r = runner or self.runner
+        st = r.stats if r is not None else None
+        self.status.write({}, {
+            "state": self.state, "pid": os.getpid(), "gen": self.gen, "impl": self.spec["impl"],
+            "heartbeat_ns": time.monotonic_ns(), "setup_s": self.setup_s, "error": self.error,
+            "steps": st.steps if st else 0, "budget_misses": st.budget_misses if st else 0,
+            "publish_timeouts": st.publish_timeouts if st else 0,
+            "missed_ticks": r.missed_ticks if r else 0, "drops": r.reader_drops() if r else 0,
+            "first_out_ns": st.first_out_ns if st else 0, "last_out_ns": st.last_out_ns if st else 0,
+        })
+
+    def command(self) -> str | None:
+        """'stop' on a signal or a dead supervisor, else the newest command from the control slot."""
+        if self.signalled() or os.getppid() != self.parent:
+            return "stop"
+        if self.control.latest_seq() != self._last_ctl:
+            msg = self.control.read()
+            if msg is not None:
+                self._last_ctl = msg.seq
+                return msg.meta.get("cmd")
+        return None
+
+    def wait_for_go(self) -> str:
+        while True:
+            cmd = self.command()
+            if cmd in ("run", "stop"):
+                return cmd
+            self.control.wait(self._last_ctl, POLL_S)
+            self.report()
+
+    def serve(self) -> int:
+        self.report("setup")
+        cls = resolve_impl(self.spec["impl"])
+        params = validate_params(cls, self.decl.params)
+        readers, writers = attach_stage_channels(self.run_id, self.graph, self.name)
+        stage = cls()
+        ctx = StageContext(
+            name=self.name, run=self.run_id, params=params, clock=self.graph.clock, rate_hz=self.decl.rate_hz,
+            budget_ms=self.decl.budget_ms,
+            reads={c: self.graph.channels[c].message_spec() for c in self.decl.reads},
+            writes={c: self.graph.channels[c].message_spec() for c in self.decl.writes},
+            threads=self.decl.thread_count, log=logging.getLogger(f"rtnav.{self.name}"))
+        t0 = time.monotonic()
+        stage.setup(ctx)
+        if "torch" in sys.modules:  # a model loaded in setup: hold its pool to the stage's share
+            sys.modules["torch"].set_num_threads(self.decl.thread_count)
+        self.setup_s = time.monotonic() - t0
+        self.runner = StageRunner(self.name, self.decl, stage, readers, writers, SpanRecorder(self.trace, self.gen),
+                                  heartbeat=lambda r: self.report())
+        self.report("ready")
+        go = "run" if self.spec["role"] == "run" else self.wait_for_go()
+        try:
+            if go == "run":
+                claim_writers(writers, CLAIM_TIMEOUT_S)
+                self.report("running")
+                cmd = self.runner.run(self.command)
+                if cmd == "yield":
+                    release_writers(writers)
+                    self.report("yielded")
+                    return 0
+            self.report("stopped")
+            return 0
+        finally:
+            stage.teardown()
+            for ch in (*readers.values(), *writers.values()):
+                ch.close()
+
+
+def host_stage(spec: dict[str, Any], signalled: Callable[[], bool]) -> int:
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr,
+                        format=f"%(asctime)s {spec['stage']}[{spec['gen']}] %(levelname)s %(message)s")
+    host = Host(spec, signalled)
+    try:
+        return host.serve()
+    except Exception as exc:
+        traceback.print_exc()
+        host.error = f"{type(exc).__name__}: {exc}"
+        host.report("failed")
+        return 1
+    finally:
+        host.status.close()
+        host.control.close()
+        host.trace.close()

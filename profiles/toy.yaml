@@ -1,0 +1,41 @@
+# A toy chain for the runtime itself: camera -> relay -> slow detector-like stage.
+# Rates and sizes fit this 2-core machine: 320x240 RGB at 30 Hz.
+clock: real
+channels:
+  frames:
+    kind: slot
+    cells: 3
+    meta_max: 256
+    arrays:
+      rgb: {dtype: uint8, shape: [240, 320, 3]}
+  relayed:
+    kind: slot
+    meta_max: 256
+    arrays:
+      rgb: {dtype: uint8, shape: [240, 320, 3]}
+  detections:
+    kind: ring
+    depth: 16
+    meta_max: 256
+    arrays:
+      rgb: {dtype: uint8, shape: [240, 320, 3]}
+stages:
+  camera:
+    impl: stages.toy:FrameSource
+    rate_hz: 30
+    budget_ms: 10
+    writes: [frames]
+  relay:
+    impl: stages.toy:PassThrough
+    trigger: frames
+    budget_ms: 5
+    reads: [frames]
+    writes: [relayed]
+  detector:
+    impl: stages.toy:Slow
+    rate_hz: 5
+    budget_ms: 150
+    reads: [relayed]
+    writes: [detections]
+    params: {work_ms: 120, mode: sleep}
+    restart: {policy: on-failure, max: 3, backoff_s: 0.5}
