@@ -64,7 +64,7 @@ def stage_profile(spans: np.ndarray, target_hz: float | None, status: dict[str, 
         "drops": int(status.get("drops", 0)),
         "restarts": restarts,
         "blind_gap_ms": {"p50": g50, "p95": g95, "max": round(float(gaps.max()), 3) if gaps.size else None},
-        "blind_gap_hist": {"edges_ms": GAP_BINS_MS[:-1] + ["inf"], "counts": counts.tolist()},
+        "blind_gap_hist": {"edges_ms": [*GAP_BINS_MS[:-1], "inf"], "counts": counts.tolist()},
     }
 
 
