@@ -39,8 +39,8 @@ def plot_blind_gaps(profile: dict[str, Any], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(10, 4))
     if stages:
         edges = stages[0][1]["blind_gap_hist"]["edges_ms"]
-        labels = [f"{edges[i]}-{edges[i + 1]}" if i + 1 < len(edges) else f">{edges[i]}"
-                  for i in range(len(edges))]
+        labels = [f"{edges[i]:g}-{edges[i + 1]:g}" if edges[i + 1] != "inf" else f">{edges[i]:g}"
+                  for i in range(len(edges) - 1)]
         width = 0.8 / len(stages)
         for k, (name, p) in enumerate(stages):
             ax.bar([i + k * width for i in range(len(labels))], p["blind_gap_hist"]["counts"], width,

@@ -15,7 +15,7 @@ from pipeline.internal import FLAG_BUDGET_MISS, SPAN_FIELDS
 from pipeline.textable import table
 
 COL = {name: i for i, name in enumerate(SPAN_FIELDS)}
-GAP_BINS_MS = [0, 10, 20, 33, 50, 67, 100, 150, 200, 300, 500, 1000, 2000, 5000, float("inf")]
+GAP_BINS_MS = [0, 10, 20, 35, 50, 70, 100, 150, 200, 300, 500, 1000, 2000, 5000, float("inf")]
 
 
 def _pct(values: np.ndarray, qs: tuple[float, ...]) -> list[float | None]:

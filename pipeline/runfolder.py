@@ -16,7 +16,7 @@ LATEST = RUNS / "latest"
 
 
 def new_run_dir(out: str | None) -> Path:
-    """Create the run folder (`--out`, or a new one under runs/) and point runs/latest at it."""
+    """Create the run folder: `--out`, or a new one under runs/ that runs/latest then points at."""
     if out is not None:
         path = Path(out)
         if path.exists() and any(path.iterdir()):
@@ -32,13 +32,17 @@ def new_run_dir(out: str | None) -> Path:
         (path / "stages").mkdir(exist_ok=True)
     except OSError as exc:
         raise UserError(f"cannot create run folder {path}: {exc.strerror}") from None
-    RUNS.mkdir(exist_ok=True)
+    if out is None:
+        _point_latest(path)
+    return path
+
+
+def _point_latest(path: Path) -> None:
     tmp = RUNS / f".latest-{os.getpid()}"
     if tmp.is_symlink():
         tmp.unlink()
     tmp.symlink_to(path.resolve())
     tmp.replace(LATEST)
-    return path
 
 
 def run_id_for(path: Path) -> str:

@@ -42,6 +42,18 @@ class PassThrough(Stage):
         return {self.out_channel: Out(msg.arrays, msg.meta)}
 
 
+class TaggedPassThrough(PassThrough):
+    """A pass-through that marks its outputs `{"tagged": True}`: a second implementation to swap in."""
+
+    def step(self, inputs: Inputs) -> Outputs | None:
+        msg = _newest(inputs)
+        if msg is None:
+            return None
+        meta = dict(msg.meta) if isinstance(msg.meta, dict) else {}
+        meta["tagged"] = True
+        return {self.out_channel: Out(msg.arrays, meta)}
+
+
 class SlowParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
     work_ms: float = Field(default=100.0, ge=0)

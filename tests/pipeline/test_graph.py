@@ -1,0 +1,121 @@
+"""Graph files: a valid one passes; each malformed one gets its one-line error naming the field."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from pipeline.checks import check_graph, topological_order
+from pipeline.cli import main
+from pipeline.errors import GraphError
+from pipeline.graph import load_graph
+from tests.pipeline.graphs import FRAME, toy_chain, write_graph
+
+
+def check_file(path: str) -> None:
+    check_graph(load_graph(path), path)
+
+
+def test_valid_graph_passes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = write_graph(tmp_path, toy_chain())
+    assert main(["check", path]) == 0
+    assert "ok (3 stages, 3 channels, clock real)" in capsys.readouterr().out
+    assert topological_order(load_graph(path)) == ["camera", "relay", "detector"]
+
+
+def set_in(doc: dict[str, Any], dotted: str, value: Any) -> dict[str, Any]:
+    keys = dotted.split(".")
+    node = doc
+    for k in keys[:-1]:
+        node = node[k]
+    node[keys[-1]] = value
+    return doc
+
+
+def cycle(doc: dict[str, Any]) -> dict[str, Any]:
+    doc["channels"]["back"] = {"kind": "slot", "arrays": FRAME}
+    doc["stages"]["relay"]["reads"] = ["frames", "back"]
+    doc["stages"]["relay"]["trigger"] = "back"
+    doc["stages"]["detector"].pop("rate_hz")
+    doc["stages"]["detector"]["trigger"] = "relayed"
+    doc["stages"]["detector"]["impl"] = "stages.toy:FailAfter"
+    doc["stages"]["detector"]["params"] = {}
+    doc["stages"]["detector"]["writes"] = ["back"]
+    doc["channels"].pop("detections")
+    return doc
+
+
+CASES: list[tuple[str, Callable[[dict[str, Any]], Any], str]] = [
+    ("unknown key", lambda d: set_in(d, "stages.camera.rate", 5), "stages.camera.rate: unknown key (expected one of: impl,"),
+    ("unknown top key", lambda d: set_in(d, "clok", "real"), "clok: unknown key"),
+    ("wrong type", lambda d: set_in(d, "stages.camera.rate_hz", "fast"), "stages.camera.rate_hz: Input should be a valid"),
+    ("negative rate", lambda d: set_in(d, "stages.camera.rate_hz", -1), "stages.camera.rate_hz: Input should be greater than 0"),
+    ("bad clock", lambda d: set_in(d, "clock", "fast"), "clock: Input should be 'real' or 'sync'"),
+    ("missing budget", lambda d: d["stages"]["camera"].pop("budget_ms") and d, "stages.camera.budget_ms: required"),
+    ("rate and trigger", lambda d: set_in(d, "stages.relay.rate_hz", 5), "stages.relay: give exactly one of rate_hz"),
+    ("unknown channel", lambda d: set_in(d, "stages.relay.reads", ["nowhere"]),
+     "stages.relay.reads[0]: unknown channel 'nowhere'"),
+    ("missing writer", lambda d: set_in(d, "stages.camera.writes", []), "stages.relay.reads[0]: channel 'frames' has no writer"),
+    ("two writers", lambda d: set_in(d, "stages.relay.writes", ["relayed", "frames"]),
+     "stages.relay.writes: channel 'frames' is already written by stage 'camera'"),
+    ("trigger not read", lambda d: set_in(d, "stages.relay.trigger", "detections"),
+     "stages.relay.trigger: 'detections' must be one of the stage's reads"),
+    ("trigger cycle", cycle, "trigger cycle"),
+    ("impl form", lambda d: set_in(d, "stages.camera.impl", "stages.toy.FrameSource"),
+     "stages.camera.impl: expected 'package.module:Class'"),
+    ("impl module", lambda d: set_in(d, "stages.camera.impl", "nosuch.module:X"),
+     "stages.camera.impl: cannot import module 'nosuch.module'"),
+    ("impl class", lambda d: set_in(d, "stages.camera.impl", "stages.toy:Nope"), "stages.camera.impl: module 'stages.toy' has no 'Nope'"),
+    ("impl not a stage", lambda d: set_in(d, "stages.camera.impl", "pipeline.graph:Graph"), "is not a Stage class"),
+    ("bad param", lambda d: set_in(d, "stages.detector.params", {"work_ms": -5}),
+     "stages.detector.params.work_ms: Input should be greater than or equal to 0"),
+    ("unknown param", lambda d: set_in(d, "stages.detector.params", {"speed": 2}),
+     "stages.detector.params.speed: unknown parameter of Slow (accepted: work_ms, mode)"),
+    ("types differ", lambda d: set_in(d, "channels.relayed.arrays", {"rgb": {"dtype": "float32", "shape": [60, 80, 3]}}),
+     "PassThrough needs the same arrays in"),
+    ("bad dtype", lambda d: set_in(d, "channels.frames.arrays.rgb.dtype", "complex64"), "channels.frames.arrays: array 'rgb'"),
+    ("bad shape", lambda d: set_in(d, "channels.frames.arrays.rgb.shape", [0, 3]), "channels.frames.arrays: array 'rgb': shape"),
+    ("bad kind", lambda d: set_in(d, "channels.frames.kind", "queue"), "channels.frames.kind: Input should be 'slot' or 'ring'"),
+    ("cpu", lambda d: set_in(d, "stages.camera.cpu", [64]), "stages.camera.cpu[0]: CPU 64 does not exist"),
+    ("name", lambda d: set_in(d, "channels", {"_x": {"kind": "slot"}, **d["channels"]}), "channels._x: name must start"),
+]
+
+
+@pytest.mark.parametrize(("label", "mutate", "expected"), CASES, ids=[c[0] for c in CASES])
+def test_malformed_graph_names_the_field(tmp_path: Path, label: str, mutate: Callable, expected: str) -> None:
+    doc = toy_chain()
+    mutate(doc)
+    path = write_graph(tmp_path, doc)
+    with pytest.raises(GraphError) as info:
+        check_file(path)
+    msg = str(info.value)
+    assert msg.startswith(f"{path}: "), msg
+    assert expected in msg, msg
+    assert "\n" not in msg
+
+
+def test_not_yaml_and_missing_file(tmp_path: Path) -> None:
+    path = write_graph(tmp_path, "stages: [unclosed\n")
+    with pytest.raises(GraphError, match="line 2: not valid YAML"):
+        check_file(path)
+    with pytest.raises(GraphError, match="no such file"):
+        check_file(str(tmp_path / "nope.yaml"))
+    with pytest.raises(GraphError, match="expected a mapping"):
+        check_file(write_graph(tmp_path, "- a\n- b\n", "list.yaml"))
+
+
+def test_cli_error_is_one_line_without_traceback(tmp_path: Path) -> None:
+    doc = set_in(toy_chain(), "stages.camera.rate_hz", "fast")
+    path = write_graph(tmp_path, doc)
+    out = subprocess.run([sys.executable, "-m", "pipeline", "check", path], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2
+    assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr
+    assert "stages.camera.rate_hz" in out.stderr
+    out = subprocess.run([sys.executable, "-m", "pipeline", "run"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr

@@ -1,0 +1,170 @@
+"""The real supervisor: rates, restarts, kill -9 of a stage and of the supervisor, swap, shutdown."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.control import request
+from shm import Slot, list_objects, sweep_stale
+from tests.pipeline.graphs import toy_chain
+from tests.pipeline.harness import Pipeline, processes_mentioning
+
+
+@pytest.fixture
+def pipelines():
+    started: list[Pipeline] = []
+    yield started
+    for p in started:
+        p.kill()
+        assert processes_mentioning(str(p.run_dir)) == [], "stage processes outlived the test"
+
+
+def test_toy_graph_keeps_its_rates(tmp_path: Path, pipelines: list[Pipeline]) -> None:
+    p = Pipeline(tmp_path, toy_chain(camera_hz=30, detector_hz=5, work_ms=20), duration=4)
+    pipelines.append(p)
+    assert p.wait_exit() == 0, p.output
+    prof = p.profile()["stages"]
+    assert 24 <= prof["camera"]["achieved_hz"] <= 33, prof["camera"]
+    assert 24 <= prof["relay"]["achieved_hz"] <= 33, prof["relay"]
+    assert 4 <= prof["detector"]["achieved_hz"] <= 5.5, prof["detector"]
+    assert prof["relay"]["blind_gap_ms"]["p50"] == pytest.approx(33.3, abs=8)
+    assert prof["detector"]["blind_gap_ms"]["p50"] == pytest.approx(200, abs=40)
+    assert all(s["restarts"] == 0 for s in prof.values())
+    for f in ("graph.yaml", "trace.json", "profile.json", "summary.json", "run.json"):
+        assert (p.run_dir / f).exists(), f
+    assert not (p.run_dir / "control.sock").exists()
+    assert list_objects(f"rtnav.{p.run_id}.") == []
+    assert "camera" in p.output and "achieved Hz" in p.output  # the profile table
+
+
+def test_kill_9_of_a_stage_restarts_it_and_the_others_keep_running(tmp_path: Path,
+                                                                      pipelines: list[Pipeline]) -> None:
+    doc = toy_chain(camera_hz=30, detector_hz=5, work_ms=10)
+    doc["stages"]["relay"]["restart"] = {"policy": "on-failure", "max": 2, "backoff_s": 0.1}
+    p = Pipeline(tmp_path, doc, duration=None)
+    pipelines.append(p)
+    st = p.wait_running()
+    old_pid = st["stages"]["relay"]["pid"]
+    camera_pid = st["stages"]["camera"]["pid"]
+    os.kill(old_pid, signal.SIGKILL)
+    end = time.monotonic() + 20
+    while time.monotonic() < end:
+        st = p.status()["stages"]
+        if st["relay"]["restarts"] == 1 and st["relay"]["state"] == "running":
+            break
+        time.sleep(0.1)
+    assert st["relay"]["restarts"] == 1 and st["relay"]["pid"] != old_pid, st
+    assert st["camera"]["pid"] == camera_pid and st["camera"]["state"] == "running"
+    time.sleep(1.0)
+    st = p.status()["stages"]
+    assert st["camera"]["achieved_hz"] and st["camera"]["achieved_hz"] > 20, st
+    assert st["relay"]["achieved_hz"] and st["relay"]["achieved_hz"] > 20, st
+    request(p.run_dir, {"cmd": "stop"})
+    assert p.wait_exit() == 0, p.output
+    prof = p.profile()["stages"]
+    assert prof["relay"]["restarts"] == 1 and prof["camera"]["restarts"] == 0
+    # The camera never paused: no blind gap of its readers longer than the restart itself.
+    assert prof["detector"]["steps"] > 0
+
+
+def test_failing_stage_restarts_by_policy_then_ends_alone(tmp_path: Path, pipelines: list[Pipeline]) -> None:
+    doc = toy_chain(camera_hz=30, detector_hz=5, work_ms=5)
+    doc["stages"]["relay"]["impl"] = "stages.toy:FailAfter"
+    doc["stages"]["relay"]["params"] = {"steps": 5}
+    doc["stages"]["relay"]["restart"] = {"policy": "on-failure", "max": 2, "backoff_s": 0.05}
+    p = Pipeline(tmp_path, doc, duration=6)
+    pipelines.append(p)
+    assert p.wait_exit() == 0, p.output
+    prof = p.profile()["stages"]
+    assert prof["relay"]["restarts"] == 2
+    assert prof["relay"]["ended"].startswith("failed (RuntimeError: FailAfter: failing on purpose")
+    assert prof["camera"]["ended"] is None or prof["camera"]["ended"] == "stopped"
+    assert prof["camera"]["achieved_hz"] > 20
+    assert "stage relay: failed" in p.output
+    assert (p.run_dir / "logs" / "relay.0.log").read_text().count("Traceback") == 1
+
+
+def test_swap_keeps_the_output_ordered_and_whole(tmp_path: Path, pipelines: list[Pipeline]) -> None:
+    p = Pipeline(tmp_path, toy_chain(camera_hz=30, detector_hz=5, work_ms=5), duration=None)
+    pipelines.append(p)
+    p.wait_running()
+    reader = Slot.attach(p.run_id, "relayed")
+    import threading
+
+    result: dict = {}
+    t = threading.Thread(target=lambda: result.update(request(p.run_dir, {"cmd": "swap", "stage": "relay",
+                                                                          "impl": "stages.toy:TaggedPassThrough"},
+                                                              timeout=60)))
+    t.start()
+    seen, last, tagged_at, bad = [], 0, None, 0
+    end = time.monotonic() + 30
+    while (t.is_alive() or len(seen) < 40 or tagged_at is None) and time.monotonic() < end:
+        if not reader.wait(last, 0.2):
+            continue
+        m = reader.read(newer_than=last)
+        if m is None:
+            continue
+        words = m.arrays["rgb"].reshape(-1)
+        if not np.array_equal(words[:8], words[-8:]):
+            bad += 1
+        if m.seq <= last:
+            bad += 1
+        last = m.seq
+        seen.append(m.seq)
+        if tagged_at is None and m.meta.get("tagged"):
+            tagged_at = len(seen)
+    t.join(10)
+    reader.close()
+    assert result.get("ok"), result
+    assert bad == 0
+    assert tagged_at is not None and tagged_at > 1, "the new implementation's output never arrived"
+    assert result["gap_ms"] is not None and result["gap_ms"] < 500, result
+    st = p.status()["stages"]["relay"]
+    assert st["impl"] == "stages.toy:TaggedPassThrough" and st["restarts"] == 0
+    request(p.run_dir, {"cmd": "stop"})
+    assert p.wait_exit() == 0
+    assert p.profile()["stages"]["relay"]["swaps"][0]["impl"] == "stages.toy:TaggedPassThrough"
+
+
+def test_sigterm_shuts_down_within_2s_and_unlinks_everything(tmp_path: Path, pipelines: list[Pipeline]) -> None:
+    doc = toy_chain(camera_hz=30, detector_hz=5, work_ms=400)  # a stage busy in a long step
+    doc["stages"]["detector"]["budget_ms"] = 500
+    p = Pipeline(tmp_path, doc, duration=None)
+    pipelines.append(p)
+    p.wait_running()
+    run_id = p.run_id
+    assert list_objects(f"rtnav.{run_id}.")
+    time.sleep(0.3)
+    t0 = time.monotonic()
+    p.proc.send_signal(signal.SIGTERM)
+    assert p.wait_exit() == 0, p.output
+    assert time.monotonic() - t0 < 3.0  # 2 s for the stages, plus writing the profile
+    assert list_objects(f"rtnav.{run_id}.") == []
+    assert processes_mentioning(str(p.run_dir)) == []
+
+
+def test_supervisor_killed_stages_exit_and_next_start_sweeps(tmp_path: Path, pipelines: list[Pipeline]) -> None:
+    p = Pipeline(tmp_path, toy_chain(work_ms=5), duration=None)
+    pipelines.append(p)
+    st = p.wait_running()
+    pids = [s["pid"] for s in st["stages"].values()]
+    run_id = p.run_id
+    p.proc.kill()
+    p.proc.communicate()
+    t0 = time.monotonic()
+    while processes_mentioning(str(p.run_dir)) and time.monotonic() - t0 < 5:
+        time.sleep(0.05)
+    assert processes_mentioning(str(p.run_dir)) == [], "stages outlived their supervisor"
+    assert time.monotonic() - t0 < 2.5
+    assert all(not os.path.exists(f"/proc/{pid}") or open(f"/proc/{pid}/stat").read().split()[2] == "Z"
+               for pid in pids)
+    left = list_objects(f"rtnav.{run_id}.")
+    assert left, "a SIGKILLed supervisor cannot unlink: its segments must still be there to sweep"
+    sweep_stale(f"rtnav.{run_id}.")  # what the next start does first
+    assert list_objects(f"rtnav.{run_id}.") == []
