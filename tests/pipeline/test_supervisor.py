@@ -12,6 +12,7 @@ import pytest
 
 from pipeline.control import request
 from shm import Slot, list_objects, sweep_stale
+from shm.liveness import process_start_time
 from tests.pipeline.graphs import toy_chain
 from tests.pipeline.harness import Pipeline, processes_mentioning
 
@@ -162,8 +163,7 @@ def test_supervisor_killed_stages_exit_and_next_start_sweeps(tmp_path: Path, pip
         time.sleep(0.05)
     assert processes_mentioning(str(p.run_dir)) == [], "stages outlived their supervisor"
     assert time.monotonic() - t0 < 2.5
-    assert all(not os.path.exists(f"/proc/{pid}") or open(f"/proc/{pid}/stat").read().split()[2] == "Z"
-               for pid in pids)
+    assert all(process_start_time(pid) is None for pid in pids)  # gone or a zombie
     left = list_objects(f"rtnav.{run_id}.")
     assert left, "a SIGKILLed supervisor cannot unlink: its segments must still be there to sweep"
     sweep_stale(f"rtnav.{run_id}.")  # what the next start does first
