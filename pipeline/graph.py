@@ -65,6 +65,10 @@ class StageDecl(Strict):
     restart: RestartDecl = Field(default_factory=RestartDecl)
     cpu: list[int] | None = None
     threads: int | None = Field(default=None, ge=1, le=64)
+    # copy: slot inputs are copied out before step(). borrow: step() gets read-only views of the
+    # slot cells (no copy); its outputs are committed only if those stayed whole, else dropped and
+    # counted as torn inputs. For steps shorter than (cells - 1) writer periods.
+    inputs: Literal["copy", "borrow"] = "copy"
 
     @field_validator("impl")
     @classmethod

@@ -8,14 +8,17 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
+from contextlib import ExitStack
 from dataclasses import dataclass
+
+import numpy as np
 
 from pipeline.graph import StageDecl
 from pipeline.internal import FLAG_BUDGET_MISS, FLAG_NO_INPUT
 from pipeline.stage import Inputs, Out, Outputs, Stage
 from pipeline.timer import Ticker
 from pipeline.tracing import SpanRecorder
-from shm import Message, Ring, RingFullTimeout, Slot
+from shm import Borrowed, Loan, Message, Ring, RingFullTimeout, Slot
 
 POLL_S = 0.05  # how often a waiting stage looks at its control channel and heartbeats
 HEARTBEAT_S = 0.1
@@ -31,6 +34,7 @@ class RunnerStats:
     steps: int = 0
     budget_misses: int = 0
     publish_timeouts: int = 0
+    torn_inputs: int = 0  # borrow mode: steps whose inputs the writer overwrote meanwhile
     first_out_ns: int = 0
     last_out_ns: int = 0
 
@@ -50,20 +54,29 @@ class StageRunner:
         self.budget_ns = int(decl.budget_ms * 1e6)
         self.stats = RunnerStats()
         self.ticker = Ticker(decl.rate_hz) if decl.rate_hz else None
+        self.borrow = decl.inputs == "borrow"
         self._cache: dict[str, Message] = {}
         self._last_trigger_seq = 0
         self._last_heartbeat = 0.0
         self._missed_reported = 0
 
     # ---- inputs and outputs ----------------------------------------------------------------------
-    def read_inputs(self, trigger_msgs: list[Message] | None = None) -> tuple[Inputs, Message | None]:
+    def read_inputs(self, trigger_msgs: list[Message] | None = None,
+                    stack: ExitStack | None = None) -> tuple[Inputs, Message | None, list[Borrowed]]:
+        """Newest message of each slot (copied, or borrowed into `stack`), new messages of each ring."""
         inputs: Inputs = {}
+        borrows: list[Borrowed] = []
         for ch, r in self.readers.items():
             if isinstance(r, Ring):
                 msgs = list(trigger_msgs) if trigger_msgs and ch == self.decl.trigger else []
                 while len(msgs) < r.depth and (m := r.read()) is not None:
                     msgs.append(m)
                 inputs[ch] = msgs
+            elif self.borrow and stack is not None:
+                b = stack.enter_context(r.borrow())
+                if b is not None:
+                    borrows.append(b)
+                inputs[ch] = b  # type: ignore[assignment]
             else:
                 cached = self._cache.get(ch)
                 if cached is None or r.latest_seq() != cached.seq:  # copy only what is new
@@ -74,34 +87,48 @@ class StageRunner:
         primary = inputs.get(self.primary) if self.primary else None
         if isinstance(primary, list):
             primary = primary[-1] if primary else None
-        return inputs, primary
+        return inputs, primary, borrows
 
-    def publish(self, outputs: Outputs | None, primary: Message | None) -> int:
+    def publish(self, outputs: Outputs | None, primary: Message | None, borrows: list[Borrowed] = ()) -> int:
+        """Write every output into a loaned cell, then commit them all, or none if a borrowed input
+        was overwritten meanwhile (what was computed from it may be torn). Returns the first seq."""
         if outputs is None:
             return 0
         if not isinstance(outputs, Mapping):
             raise StageError(f"stage {self.name!r}: step() returned {type(outputs).__name__}, expected a "
                              "dict of channel -> Out or None")
-        first_seq = 0
-        for ch, out in outputs.items():
-            w = self.writers.get(ch)
-            if w is None:
-                raise StageError(f"stage {self.name!r}: step() wrote channel {ch!r}, which is not in its "
-                                 f"writes {self.decl.writes}")
-            if not isinstance(out, Out):
-                out = Out(out)
-            sim_time = out.sim_time if out.sim_time is not None else (primary.sim_time if primary else 0.0)
-            frame_id = out.frame_id if out.frame_id is not None else (primary.frame_id if primary else 0)
-            try:
-                if isinstance(w, Ring):
-                    seq = w.write(out.arrays, out.meta, sim_time=sim_time, frame_id=frame_id,
-                                  timeout=BLOCK_TIMEOUT_S)
-                else:
-                    seq = w.write(out.arrays, out.meta, sim_time=sim_time, frame_id=frame_id)
-            except RingFullTimeout:
-                self.stats.publish_timeouts += 1
-                continue
-            first_seq = first_seq or seq
+        loans: list[tuple[Slot | Ring, Loan]] = []
+        try:
+            for ch, out in outputs.items():
+                w = self.writers.get(ch)
+                if w is None:
+                    raise StageError(f"stage {self.name!r}: step() wrote channel {ch!r}, which is not in its "
+                                     f"writes {self.decl.writes}")
+                if not isinstance(out, Out):
+                    out = Out(out)
+                checked = w.cells.layout.check_arrays(out.arrays, ch)
+                try:
+                    ln = w.begin_loan(BLOCK_TIMEOUT_S)
+                except RingFullTimeout:
+                    self.stats.publish_timeouts += 1
+                    continue
+                loans.append((w, ln))
+                for name, src in checked.items():
+                    np.copyto(ln.arrays[name], src, casting="no")
+                ln.meta = out.meta
+                ln.sim_time = out.sim_time if out.sim_time is not None else (primary.sim_time if primary else 0.0)
+                ln.frame_id = out.frame_id if out.frame_id is not None else (primary.frame_id if primary else 0)
+            if borrows and not all(b.still_valid() for b in borrows):
+                self.stats.torn_inputs += 1
+                return 0  # the loans are abandoned below
+            first_seq = 0
+            while loans:
+                w, ln = loans.pop(0)
+                seq = w.commit_loan(ln)
+                first_seq = first_seq or seq
+        finally:
+            for w, ln in loans:
+                w.abandon_loan(ln)
         if first_seq:
             now = time.monotonic_ns()
             self.stats.first_out_ns = self.stats.first_out_ns or now
@@ -111,9 +138,10 @@ class StageRunner:
     # ---- one step --------------------------------------------------------------------------------
     def step_once(self, trigger_msgs: list[Message] | None = None) -> None:
         t0 = time.monotonic_ns()
-        inputs, primary = self.read_inputs(trigger_msgs)
-        outputs = self.stage.step(inputs)
-        out_seq = self.publish(outputs, primary)
+        with ExitStack() as stack:
+            inputs, primary, borrows = self.read_inputs(trigger_msgs, stack)
+            outputs = self.stage.step(inputs)
+            out_seq = self.publish(outputs, primary, borrows)
         t1 = time.monotonic_ns()
         flags = 0
         if t1 - t0 > self.budget_ns:

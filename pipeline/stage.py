@@ -34,7 +34,8 @@ class Out:
 
 
 # What `step` receives: per read channel, the newest message of a slot (None before the first), or
-# the list of messages a ring delivered since the last step.
+# the list of messages a ring delivered since the last step. With `inputs: borrow` a slot's message
+# is a shm.Borrowed (same fields, read-only views into shared memory, valid only during this step).
 Inputs = dict[str, Message | list[Message] | None]
 Outputs = dict[str, Out | Mapping[str, np.ndarray]]
 

@@ -61,7 +61,7 @@ class Host:
             "state": self.state, "pid": os.getpid(), "gen": self.gen, "impl": self.spec["impl"],
             "heartbeat_ns": time.monotonic_ns(), "setup_s": self.setup_s, "error": self.error,
             "steps": st.steps if st else 0, "budget_misses": st.budget_misses if st else 0,
-            "publish_timeouts": st.publish_timeouts if st else 0,
+            "publish_timeouts": st.publish_timeouts if st else 0, "torn_inputs": st.torn_inputs if st else 0,
             "missed_ticks": r.missed_ticks if r else 0, "drops": r.reader_drops() if r else 0,
             "first_out_ns": st.first_out_ns if st else 0, "last_out_ns": st.last_out_ns if st else 0,
         })

@@ -15,8 +15,9 @@ from shm.errors import (
     WriterConflict,
 )
 from shm.layout import ArraySpec, MessageSpec
+from shm.loan import Loan
 from shm.ring import Ring
-from shm.slot import Borrowed, Loan, Slot
+from shm.slot import Borrowed, Slot
 from shm.sweep import list_objects, sweep_stale
 
 __all__ = [

@@ -99,15 +99,6 @@ class CellAccess:
         FIELDS.pack_into(self.mm, base + FIELDS_OFFSET, 0, 0, 0.0, 0, 0, 0, 0)
         store_release(self.mm, base + LOCK_OFFSET, lock + 1)
 
-    def write(self, cell: int, arrays: dict[str, np.ndarray], seq: int, write_ns: int,
-              sim_time: float, frame_id: int, meta_blob: bytes) -> None:
-        """Copy a whole message into `cell` and publish it."""
-        lock = self.begin(cell)
-        views = self.rw_views(cell)
-        for name, src in arrays.items():
-            np.copyto(views[name], src, casting="no")
-        self.commit(cell, lock, seq, write_ns, sim_time, frame_id, meta_blob)
-
     # ---- reader ------------------------------------------------------------------------------
     def snapshot(self, cell: int) -> tuple[int, int, int, float, int, bytes] | None:
         """(lock, seq, write_ns, sim_time, frame_id, meta bytes) copied whole, or None if busy/torn."""

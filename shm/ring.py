@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import time
-from collections.abc import Mapping
-from typing import Any
 
 import numpy as np
 import posix_ipc
@@ -20,12 +18,13 @@ from shm.atomic import compare_exchange, load_acquire, load_seq_cst, store_seq_c
 from shm.cell import CellAccess, Message
 from shm.errors import RingFullTimeout, SpecError
 from shm.layout import MessageSpec
+from shm.loan import LoanWriter
 from shm.segment import OFF_WRITER_WAITING, R_CURSOR, R_DROPS, Segment
 
 POLICIES = ("overwrite", "block")
 
 
-class Ring:
+class Ring(LoanWriter):
     """Ordered channel. The creator or an attached writer writes; `attach`ed readers read in order."""
 
     def __init__(self, seg: Segment, reader: bool):
@@ -61,29 +60,12 @@ class Ring:
         return self.seg.spec
 
     # ---- writer ------------------------------------------------------------------------------
-    def write(self, arrays: Mapping[str, np.ndarray], meta: Any = None, *, sim_time: float = 0.0,
-              frame_id: int = 0, stamp_ns: int | None = None, timeout: float = 1.0) -> int:
-        """Append one message; with `block`, wait up to `timeout` s for room, else RingFullTimeout."""
-        stamp = time.monotonic_ns() if stamp_ns is None else stamp_ns
-        checked = self.cells.layout.check_arrays(arrays, self.channel)
-        blob = self.cells.layout.pack_meta(meta, self.channel)
-        if self._seq is None:
-            self.claim_writer()
-        seq = self._seq + 1  # type: ignore[operator]
+    def _cell_of(self, seq: int) -> int:
+        return seq % self.depth
+
+    def _make_room(self, seq: int, timeout: float) -> None:
         if self.policy == "block":
             self._wait_for_room(seq, timeout)
-        self.cells.write(seq % self.depth, checked, seq, stamp, sim_time, frame_id, blob)
-        self._seq = seq
-        return seq
-
-    def claim_writer(self) -> None:
-        """Take the writer role now (WriterConflict while another live process holds it)."""
-        self.seg.claim_writer()
-        self._seq = self.seg.published()
-
-    def release_writer(self) -> None:
-        self.seg.release_writer()
-        self._seq = None
 
     def _room_for(self, seq: int) -> bool:
         oldest_needed = seq - self.depth  # the message whose cell `seq` reuses
@@ -110,9 +92,6 @@ class Ring:
             # Wake at least every 50 ms to notice readers that died holding the ring full.
             with contextlib.suppress(posix_ipc.BusyError):
                 sem.acquire(min(left, 0.05))
-
-    def writer_alive(self) -> bool:
-        return self.seg.writer_alive()
 
     # ---- reader ------------------------------------------------------------------------------
     def _store_cursor(self) -> None:

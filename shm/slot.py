@@ -9,8 +9,6 @@ message. One cell is refused: a prototype with one cell gave its reader 2 frames
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -19,6 +17,7 @@ import numpy as np
 from shm.cell import CellAccess, Message
 from shm.errors import TransportError
 from shm.layout import MessageSpec, unpack_meta
+from shm.loan import LoanWriter
 from shm.segment import Segment
 
 MAX_RETRIES = 10_000
@@ -66,19 +65,7 @@ class _BorrowBlock:
             self.borrowed.valid = self.borrowed.still_valid()
 
 
-@dataclass
-class Loan:
-    """Writable views into the cell being written; set the header fields before the block exits."""
-
-    arrays: dict[str, np.ndarray]
-    meta: Any = None
-    sim_time: float = 0.0
-    frame_id: int = 0
-    stamp_ns: int | None = None
-    seq: int = 0
-
-
-class Slot:
+class Slot(LoanWriter):
     """Latest-value channel. `create` it once; `attach` from the writer and from every reader."""
 
     def __init__(self, seg: Segment):
@@ -103,57 +90,8 @@ class Slot:
     def spec(self) -> MessageSpec:
         return self.seg.spec
 
-    # ---- writer ------------------------------------------------------------------------------
-    def claim_writer(self) -> None:
-        """Take the writer role now (WriterConflict while another live process holds it); the
-        sequence continues from the last published message."""
-        self.seg.claim_writer()
-        self._seq = self.seg.published()
-
-    def _next_seq(self) -> int:
-        if self._seq is None:
-            self.claim_writer()
-        return self._seq + 1  # type: ignore[operator]
-
-    def write(self, arrays: Mapping[str, np.ndarray], meta: Any = None, *, sim_time: float = 0.0,
-              frame_id: int = 0, stamp_ns: int | None = None) -> int:
-        """Copy one message in and publish it; returns its sequence number. Never blocks."""
-        stamp = time.monotonic_ns() if stamp_ns is None else stamp_ns
-        checked = self.cells.layout.check_arrays(arrays, self.channel)
-        blob = self.cells.layout.pack_meta(meta, self.channel)
-        seq = self._next_seq()
-        self.cells.write(seq % self.n, checked, seq, stamp, sim_time, frame_id, blob)
-        self._seq = seq
-        return seq
-
-    @contextmanager
-    def loan(self) -> Iterator[Loan]:
-        """Fill the next cell in place (no copy) and publish it when the block exits without error.
-
-        The views hold whatever the cell last carried: write every element. The stamp defaults to
-        the moment of publishing, when the data is ready.
-        """
-        seq = self._next_seq()
-        cell = seq % self.n
-        lock = self.cells.begin(cell)
-        loan = Loan(self.cells.rw_views(cell), seq=seq)
-        try:
-            yield loan
-            blob = self.cells.layout.pack_meta(loan.meta, self.channel)
-        except BaseException:
-            self.cells.abandon(cell, lock)
-            raise
-        stamp = time.monotonic_ns() if loan.stamp_ns is None else loan.stamp_ns
-        self.cells.commit(cell, lock, seq, stamp, loan.sim_time, loan.frame_id, blob)
-        self._seq = seq
-
-    def release_writer(self) -> None:
-        """Give up the writer role (a hot swap hands it to another process)."""
-        self.seg.release_writer()
-        self._seq = None
-
-    def writer_alive(self) -> bool:
-        return self.seg.writer_alive()
+    def _cell_of(self, seq: int) -> int:
+        return seq % self.n
 
     # ---- reader ------------------------------------------------------------------------------
     def latest_seq(self) -> int:

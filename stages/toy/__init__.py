@@ -4,7 +4,7 @@ They exercise the runtime, not robotics: no stage here looks at what the frames 
 """
 
 from stages.toy.faults import FailAfter
-from stages.toy.relay import LatencyProbe, PassThrough, Slow, TaggedPassThrough
+from stages.toy.relay import LatencyProbe, PassThrough, Slow, TaggedPassThrough, WarmupPassThrough
 from stages.toy.source import FrameSource
 
-__all__ = ["FailAfter", "FrameSource", "LatencyProbe", "PassThrough", "Slow", "TaggedPassThrough"]
+__all__ = ["FailAfter", "FrameSource", "LatencyProbe", "PassThrough", "Slow", "TaggedPassThrough", "WarmupPassThrough"]

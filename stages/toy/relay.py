@@ -54,6 +54,22 @@ class TaggedPassThrough(PassThrough):
         return {self.out_channel: Out(msg.arrays, meta)}
 
 
+class WarmupParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    load_s: float = Field(default=1.0, ge=0)
+
+
+class WarmupPassThrough(TaggedPassThrough):
+    """A tagging pass-through whose setup takes `load_s` seconds: a stand-in for loading a model,
+    to show that a hot swap hides the load."""
+
+    Params = WarmupParams
+
+    def setup(self, ctx: StageContext) -> None:
+        super().setup(ctx)
+        time.sleep(ctx.params.load_s)
+
+
 class SlowParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
     work_ms: float = Field(default=100.0, ge=0)

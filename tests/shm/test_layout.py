@@ -65,7 +65,10 @@ def test_any_spec_round_trips_exactly(spec: MessageSpec, data: st.DataObject) ->
     except MessageError:
         assume(False)  # over the declared maximum: refused, tested below
     cells = CellAccess(FakeSegment(spec))
-    cells.write(1, layout.check_arrays(arrays, "c"), 5, 123, 2.5, -7, blob)
+    lock = cells.begin(1)
+    for name, src in layout.check_arrays(arrays, "c").items():
+        np.copyto(cells.rw_views(1)[name], src)
+    cells.commit(1, lock, 5, 123, 2.5, -7, blob)
     msg = cells.read(1)
     assert msg is not None
     assert (msg.seq, msg.write_ns, msg.sim_time, msg.frame_id) == (5, 123, 2.5, -7)
