@@ -97,7 +97,8 @@ def run_rtnav(seconds: float, tmp: Path, swap: bool, inputs: str) -> dict[str, A
     summary = json.loads((run_dir / "summary.json").read_text())
     profile = json.loads((run_dir / "profile.json").read_text())["stages"]
     p50, p99 = percentiles(samples)
-    res = {"name": "rtnav", "inputs": inputs, "p50_ms": p50, "p99_ms": p99, "frames": len(samples), "probe_drops": drops,
+    res = {"name": "rtnav", "inputs": inputs, "p50_ms": p50, "p99_ms": p99, "frames": len(samples),
+           "probe_drops": drops,
            "missed_ticks": profile["source"]["missed_ticks"], "source_hz": profile["source"]["achieved_hz"],
            "supervisor_cpu_pct": summary["supervisor_cpu_pct"],
            "budget_misses": sum(s["budget_misses"] for s in profile.values())}

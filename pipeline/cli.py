@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from pipeline.checks import check_graph
 from pipeline.control import request
@@ -48,8 +49,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     for name, s in summary["stages"].items():
         if s["ended"] and s["ended"] != "stopped":
             print(f"stage {name}: {s['ended']}")
-    print(format_table(read_json(run_dir / "profile.json")))
+    profile = read_json(run_dir / "profile.json")
+    print(format_table(profile))
+    write_plots(run_dir, profile)
     return 0
+
+
+def write_plots(run_dir: Path, profile: dict) -> None:
+    from pipeline.plots import plot_blind_gaps, plot_timeline
+
+    plot_timeline(read_json(run_dir / "trace.json"), run_dir / "timeline.png")
+    plot_blind_gaps(profile, run_dir / "blind_gaps.png")
 
 
 def cmd_status(args: argparse.Namespace) -> int:
@@ -88,13 +98,10 @@ def cmd_stop(args: argparse.Namespace) -> int:
 
 
 def cmd_profile(args: argparse.Namespace) -> int:
-    from pipeline.plots import plot_blind_gaps, plot_timeline
-
     run = resolve_run(args.run)
     profile = read_json(run / "profile.json")
     print(format_table(profile))
-    plot_timeline(read_json(run / "trace.json"), run / "timeline.png")
-    plot_blind_gaps(profile, run / "blind_gaps.png")
+    write_plots(run, profile)
     print(f"plots: {run / 'timeline.png'}, {run / 'blind_gaps.png'}")
     return 0
 
