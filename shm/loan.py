@@ -78,8 +78,11 @@ class LoanWriter:
         except BaseException:
             self.abandon_loan(loan)
             raise
+        return self._commit(loan, blob)
+
+    def _commit(self, loan: Loan, meta_blob: bytes) -> int:
         stamp = time.monotonic_ns() if loan.stamp_ns is None else loan.stamp_ns
-        self.cells.commit(loan.cell, loan.lock, loan.seq, stamp, loan.sim_time, loan.frame_id, blob)
+        self.cells.commit(loan.cell, loan.lock, loan.seq, stamp, loan.sim_time, loan.frame_id, meta_blob)
         self._seq = loan.seq
         return loan.seq
 
@@ -106,9 +109,9 @@ class LoanWriter:
         waits, up to `timeout` s (then RingFullTimeout)."""
         stamp = time.monotonic_ns() if stamp_ns is None else stamp_ns
         checked = self.cells.layout.check_arrays(arrays, self.channel)
-        self.cells.layout.pack_meta(meta, self.channel)  # refuse oversize metadata before writing
+        blob = self.cells.layout.pack_meta(meta, self.channel)
         ln = self.begin_loan(timeout)
         for name, src in checked.items():
             np.copyto(ln.arrays[name], src, casting="no")
-        ln.meta, ln.sim_time, ln.frame_id, ln.stamp_ns = meta, sim_time, frame_id, stamp
-        return self.commit_loan(ln)
+        ln.sim_time, ln.frame_id, ln.stamp_ns = sim_time, frame_id, stamp
+        return self._commit(ln, blob)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import time
@@ -168,3 +169,12 @@ def test_supervisor_killed_stages_exit_and_next_start_sweeps(tmp_path: Path, pip
     assert left, "a SIGKILLed supervisor cannot unlink: its segments must still be there to sweep"
     sweep_stale(f"rtnav.{run_id}.")  # what the next start does first
     assert list_objects(f"rtnav.{run_id}.") == []
+
+
+def test_clock_flag_overrides_the_graph(tmp_path: Path, pipelines: list[Pipeline]) -> None:
+    p = Pipeline(tmp_path, toy_chain(work_ms=5), duration=2, clock="sync")
+    pipelines.append(p)
+    assert p.wait_exit() == 0, p.output
+    summary = json.loads((p.run_dir / "summary.json").read_text())
+    assert summary["mode"] == "sync"
+    assert "clock: sync" in (p.run_dir / "graph.yaml").read_text()
