@@ -39,23 +39,23 @@ static int check_nargs(Py_ssize_t nargs, Py_ssize_t want, const char *name)
     return 0;
 }
 
-static PyObject *load_acquire(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+static PyObject *load_with(PyObject *const *args, Py_ssize_t nargs, const char *name, memory_order order)
 {
     Py_buffer view;
-    if (check_nargs(nargs, 2, "load_acquire") < 0)
+    if (check_nargs(nargs, 2, name) < 0)
         return NULL;
     _Atomic uint64_t *w = word_at(args[0], args[1], &view, 0);
     if (w == NULL)
         return NULL;
-    uint64_t v = atomic_load_explicit(w, memory_order_acquire);
+    uint64_t v = atomic_load_explicit(w, order);
     PyBuffer_Release(&view);
     return PyLong_FromUnsignedLongLong(v);
 }
 
-static PyObject *store_release(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+static PyObject *store_with(PyObject *const *args, Py_ssize_t nargs, const char *name, memory_order order)
 {
     Py_buffer view;
-    if (check_nargs(nargs, 3, "store_release") < 0)
+    if (check_nargs(nargs, 3, name) < 0)
         return NULL;
     uint64_t v = PyLong_AsUnsignedLongLong(args[2]);
     if (v == (uint64_t)-1 && PyErr_Occurred())
@@ -63,38 +63,29 @@ static PyObject *store_release(PyObject *self, PyObject *const *args, Py_ssize_t
     _Atomic uint64_t *w = word_at(args[0], args[1], &view, 1);
     if (w == NULL)
         return NULL;
-    atomic_store_explicit(w, v, memory_order_release);
+    atomic_store_explicit(w, v, order);
     PyBuffer_Release(&view);
     Py_RETURN_NONE;
+}
+
+static PyObject *load_acquire(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    return load_with(args, nargs, "load_acquire", memory_order_acquire);
 }
 
 static PyObject *load_seq_cst(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    Py_buffer view;
-    if (check_nargs(nargs, 2, "load_seq_cst") < 0)
-        return NULL;
-    _Atomic uint64_t *w = word_at(args[0], args[1], &view, 0);
-    if (w == NULL)
-        return NULL;
-    uint64_t v = atomic_load_explicit(w, memory_order_seq_cst);
-    PyBuffer_Release(&view);
-    return PyLong_FromUnsignedLongLong(v);
+    return load_with(args, nargs, "load_seq_cst", memory_order_seq_cst);
+}
+
+static PyObject *store_release(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    return store_with(args, nargs, "store_release", memory_order_release);
 }
 
 static PyObject *store_seq_cst(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    Py_buffer view;
-    if (check_nargs(nargs, 3, "store_seq_cst") < 0)
-        return NULL;
-    uint64_t v = PyLong_AsUnsignedLongLong(args[2]);
-    if (v == (uint64_t)-1 && PyErr_Occurred())
-        return NULL;
-    _Atomic uint64_t *w = word_at(args[0], args[1], &view, 1);
-    if (w == NULL)
-        return NULL;
-    atomic_store_explicit(w, v, memory_order_seq_cst);
-    PyBuffer_Release(&view);
-    Py_RETURN_NONE;
+    return store_with(args, nargs, "store_seq_cst", memory_order_seq_cst);
 }
 
 static PyObject *fetch_add(PyObject *self, PyObject *const *args, Py_ssize_t nargs)

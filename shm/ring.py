@@ -16,15 +16,15 @@ import posix_ipc
 
 from shm.atomic import compare_exchange, load_acquire, load_seq_cst, store_seq_cst
 from shm.cell import CellAccess, Message
+from shm.endpoint import Endpoint
 from shm.errors import RingFullTimeout, SpecError
 from shm.layout import MessageSpec
-from shm.loan import LoanWriter
 from shm.segment import OFF_WRITER_WAITING, R_CURSOR, R_DROPS, Segment
 
 POLICIES = ("overwrite", "block")
 
 
-class Ring(LoanWriter):
+class Ring(Endpoint):
     """Ordered channel. The creator or an attached writer writes; `attach`ed readers read in order."""
 
     def __init__(self, seg: Segment, reader: bool):
@@ -137,24 +137,3 @@ class Ring(LoanWriter):
             self._cursor = nxt
             self._store_cursor()
             return msg
-
-    # ---- teardown ----------------------------------------------------------------------------
-    def close(self) -> None:
-        if self._reader is not None:
-            self.seg.release_reader(self._reader)
-            self._reader = None
-        if self._seq is not None:
-            self.release_writer()
-        self.cells.drop_views()
-        self.seg.close()
-
-    def unlink(self) -> None:
-        self.seg.unlink()
-
-    def __enter__(self) -> Ring:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self.seg.owner:
-            self.unlink()
-        self.close()

@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 
 from shm.cell import CellAccess, Message
+from shm.endpoint import Endpoint
 from shm.errors import TransportError
 from shm.layout import MessageSpec, unpack_meta
-from shm.loan import LoanWriter
 from shm.segment import Segment
 
 MAX_RETRIES = 10_000
@@ -65,7 +65,7 @@ class _BorrowBlock:
             self.borrowed.valid = self.borrowed.still_valid()
 
 
-class Slot(LoanWriter):
+class Slot(Endpoint):
     """Latest-value channel. `create` it once; `attach` from the writer and from every reader."""
 
     def __init__(self, seg: Segment):
@@ -142,24 +142,3 @@ class Slot(LoanWriter):
         if self._reader is None:
             self._reader = self.seg.claim_reader()
         return self.seg.wait_published(self._reader, newer_than + 1, timeout)
-
-    # ---- teardown ----------------------------------------------------------------------------
-    def close(self) -> None:
-        if self._reader is not None:
-            self.seg.release_reader(self._reader)
-            self._reader = None
-        if self._seq is not None:
-            self.release_writer()
-        self.cells.drop_views()
-        self.seg.close()
-
-    def unlink(self) -> None:
-        self.seg.unlink()
-
-    def __enter__(self) -> Slot:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self.seg.owner:
-            self.unlink()
-        self.close()
