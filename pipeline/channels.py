@@ -38,22 +38,31 @@ def close_and_unlink(channels: object) -> None:
             ch.close()
 
 
-def attach_stage_channels(run: str, graph: Graph, stage: str) -> tuple[dict[str, Channel], dict[str, Channel]]:
-    """Readers for the stage's reads and writer handles for its writes (the writer role is claimed on
-    the first write, or explicitly with `claim_writers`)."""
-    decl = graph.stages[stage]
+def attach_readers(run: str, graph: Graph, stage: str,
+                   ring_cursors: dict[str, int] | None = None) -> dict[str, Channel]:
+    """Readers for the stage's reads; a ring reader starts after `ring_cursors[ch]` when given."""
     readers: dict[str, Channel] = {}
+    try:
+        for ch in graph.stages[stage].reads:
+            cd = graph.channels[ch]
+            spec = cd.message_spec()
+            readers[ch] = (Slot.attach(run, ch, spec) if cd.kind == "slot"
+                           else Ring.attach(run, ch, spec, start_after=(ring_cursors or {}).get(ch)))
+    except BaseException:
+        for r in readers.values():
+            r.close()
+        raise
+    return readers
+
+
+def attach_writers(run: str, graph: Graph, stage: str) -> dict[str, Channel]:
+    """Writer handles for the stage's writes; the role itself is claimed by `claim_writers`."""
     writers: dict[str, Channel] = {}
-    for ch in decl.reads:
+    for ch in graph.stages[stage].writes:
         cd = graph.channels[ch]
         spec = cd.message_spec()
-        readers[ch] = Slot.attach(run, ch, spec) if cd.kind == "slot" else Ring.attach(run, ch, spec)
-    for ch in decl.writes:
-        cd = graph.channels[ch]
-        spec = cd.message_spec()
-        writers[ch] = (Slot.attach(run, ch, spec) if cd.kind == "slot"
-                       else Ring.attach(run, ch, spec, reader=False))
-    return readers, writers
+        writers[ch] = Slot.attach(run, ch, spec) if cd.kind == "slot" else Ring.attach(run, ch, spec, reader=False)
+    return writers
 
 
 def claim_writers(writers: dict[str, Channel], timeout: float) -> None:
@@ -67,7 +76,7 @@ def claim_writers(writers: dict[str, Channel], timeout: float) -> None:
             except WriterConflict:
                 if time.monotonic() > deadline:
                     raise
-                time.sleep(0.0005)
+                time.sleep(0.002)
 
 
 def release_writers(writers: dict[str, Channel]) -> None:

@@ -32,15 +32,28 @@ def check_graph(graph: Graph, file: str) -> dict[str, type[Stage]]:
         if d.trigger is not None and d.trigger not in d.reads:
             raise GraphError(file, f"stages.{stage}.trigger",
                              f"{d.trigger!r} must be one of the stage's reads {d.reads}")
-        ncpu = os.cpu_count() or 1
+        for field in ("reads", "writes"):
+            names_ = getattr(d, field)
+            dup = next((c for i, c in enumerate(names_) if c in names_[:i]), None)
+            if dup is not None:
+                raise GraphError(file, f"stages.{stage}.{field}", f"channel {dup!r} is listed twice")
+        own = next((c for c in d.reads if c in d.writes), None)
+        if own is not None:
+            raise GraphError(file, f"stages.{stage}.reads", f"the stage reads its own output {own!r}")
+        usable = sorted(os.sched_getaffinity(0))
         for i, c in enumerate(d.cpu or []):
-            if not 0 <= c < ncpu:
-                raise GraphError(file, f"stages.{stage}.cpu[{i}]", f"CPU {c} does not exist "
-                                 f"(this machine has CPUs 0-{ncpu - 1})")
+            if c not in usable:
+                raise GraphError(file, f"stages.{stage}.cpu[{i}]", f"CPU {c} does not exist or is not "
+                                 f"available here (usable CPUs: {', '.join(map(str, usable))})")
     for stage, d in graph.stages.items():
         for i, ch in enumerate(d.reads):
             if ch not in writers:
                 raise GraphError(file, f"stages.{stage}.reads[{i}]", f"channel {ch!r} has no writer")
+    for ch, cd in graph.channels.items():
+        readers = [s for s, d in graph.stages.items() if ch in d.reads]
+        if len(readers) + 1 > cd.max_readers:  # one spare entry for a stage being hot-swapped
+            raise GraphError(file, f"channels.{ch}.max_readers", f"{len(readers)} stages read it; expected at "
+                             f"least {len(readers) + 1} (one spare for a hot swap)")
     _check_trigger_cycles(graph, writers, file)
     impls = {}
     for stage, d in graph.stages.items():

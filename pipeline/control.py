@@ -40,7 +40,7 @@ class ControlServer:
                 conn, _addr = self.sock.accept()
             except BlockingIOError:
                 continue
-            conn.settimeout(1.0)
+            conn.settimeout(0.2)  # a silent client must not stall the supervisor's loop
             try:
                 data = b""
                 while not data.endswith(b"\n") and len(data) < MAX_REQUEST:

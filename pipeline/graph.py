@@ -84,6 +84,11 @@ class StageDecl(Strict):
         return self
 
     @property
+    def hang_timeout_s(self) -> float:
+        """A running stage silent for this long is taken as hung (a step may take 20 budgets)."""
+        return max(5.0, 20 * self.budget_ms / 1000)
+
+    @property
     def thread_count(self) -> int:
         """Threads for the stage's pools (torch, OpenMP, BLAS): its own setting, else its CPU count."""
         if self.threads is not None:
@@ -169,7 +174,9 @@ def load_graph(path: str | Path) -> Graph:
     """Read and validate a graph file (schema only; `pipeline.checks` does the cross-checks)."""
     file = str(path)
     try:
-        text = Path(path).read_text()
+        text = Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise GraphError(file, "", "not a UTF-8 text file") from None
     except FileNotFoundError:
         raise GraphError(file, "", "no such file") from None
     except OSError as exc:

@@ -19,11 +19,15 @@ class ImplError(ValueError):
 
 
 def resolve_impl(path: str) -> type[Stage]:
-    module_name, _, class_name = path.partition(":")
+    module_name, sep, class_name = path.partition(":")
+    if not sep or not module_name or not class_name or module_name.startswith("."):
+        raise ImplError(f"expected 'package.module:Class', got {path!r}")
     try:
         module = importlib.import_module(module_name)
     except ImportError as exc:
         raise ImplError(f"cannot import module {module_name!r} ({exc})") from None
+    except Exception as exc:  # the module itself is broken: a syntax error, an error at import
+        raise ImplError(f"importing module {module_name!r} failed: {type(exc).__name__}: {exc}") from None
     cls = getattr(module, class_name, None)
     if cls is None:
         raise ImplError(f"module {module_name!r} has no {class_name!r}")

@@ -14,7 +14,7 @@ from types import TracebackType
 
 import numpy as np
 
-from pipeline.channels import Channel, attach_stage_channels, close_and_unlink, create_graph_channels
+from pipeline.channels import Channel, attach_readers, attach_writers, close_and_unlink, create_graph_channels
 from pipeline.checks import check_graph, topological_order
 from pipeline.graph import Graph
 from pipeline.profile import stage_profile
@@ -42,7 +42,7 @@ class LocalPipeline:
                 decl = graph.stages[name]
                 cls = impls[name]
                 params = cls.Params.model_validate(decl.params)
-                readers, writers = attach_stage_channels(self.run_id, graph, name)
+                readers, writers = attach_readers(self.run_id, graph, name), attach_writers(self.run_id, graph, name)
                 self._attached += [*readers.values(), *writers.values()]
                 stage = cls()
                 stage.setup(StageContext(

@@ -12,6 +12,7 @@ from typing import Any
 from pipeline.errors import UserError
 
 RUNS = Path("runs")
+SOCKET_PATH_MAX = 107  # sun_path holds 108 bytes with the terminating NUL
 LATEST = RUNS / "latest"
 
 
@@ -19,6 +20,8 @@ def new_run_dir(out: str | None) -> Path:
     """Create the run folder: `--out`, or a new one under runs/ that runs/latest then points at."""
     if out is not None:
         path = Path(out)
+        if path.exists() and not path.is_dir():
+            raise UserError(f"--out {out}: exists and is not a folder")
         if path.exists() and any(path.iterdir()):
             raise UserError(f"--out {out}: folder exists and is not empty")
     else:
@@ -27,6 +30,9 @@ def new_run_dir(out: str | None) -> Path:
         while path.exists():
             n += 1
             path = RUNS / f"{time.strftime('%Y%m%d-%H%M%S')}-{n}"
+    if len(str((path / "control.sock").resolve()).encode()) > SOCKET_PATH_MAX:
+        raise UserError(f"--out {path}: path too long for the control socket (at most {SOCKET_PATH_MAX - 13} "
+                        "bytes)")
     try:
         (path / "logs").mkdir(parents=True, exist_ok=True)
         (path / "stages").mkdir(exist_ok=True)

@@ -14,7 +14,7 @@ import traceback
 from collections.abc import Callable
 from typing import Any
 
-from pipeline.channels import attach_stage_channels, claim_writers, release_writers
+from pipeline.channels import attach_readers, attach_writers, claim_writers, release_writers
 from pipeline.graph import Graph
 from pipeline.impl import resolve_impl, validate_params
 from pipeline.internal import (
@@ -28,9 +28,9 @@ from pipeline.internal import (
 from pipeline.runner import POLL_S, StageRunner
 from pipeline.stage import StageContext
 from pipeline.tracing import SpanRecorder
-from shm import Ring, Slot
+from shm import Ring, Slot, TransportError
 
-CLAIM_TIMEOUT_S = 5.0
+ERROR_MAX = 1000  # characters of an error kept in the status (its slot holds 4 KiB of metadata)
 
 
 class Host:
@@ -51,6 +51,7 @@ class Host:
         self.setup_s = 0.0
         self.state = "setup"
         self.error = ""
+        self.ring_cursors: dict[str, int] = {}
 
     def report(self, state: str | None = None, runner: StageRunner | None = None) -> None:
         if state is not None:
@@ -64,6 +65,7 @@ class Host:
             "publish_timeouts": st.publish_timeouts if st else 0, "torn_inputs": st.torn_inputs if st else 0,
             "missed_ticks": r.missed_ticks if r else 0, "drops": r.reader_drops() if r else 0,
             "first_out_ns": st.first_out_ns if st else 0, "last_out_ns": st.last_out_ns if st else 0,
+            "ring_cursors": self.ring_cursors,
         })
 
     def command(self) -> str | None:
@@ -85,11 +87,27 @@ class Host:
             self.control.wait(self._last_ctl, POLL_S)
             self.report()
 
+    def predecessor_cursors(self) -> dict[str, int]:
+        """Where the process this one replaces stopped reading its rings (from its last status)."""
+        gen = self.spec.get("predecessor_gen")
+        if gen is None:
+            return {}
+        try:
+            st = Slot.attach(self.run_id, status_channel(self.name, gen), STATUS_SPEC)
+        except TransportError:
+            return {}
+        try:
+            msg = st.read()
+            return dict(msg.meta.get("ring_cursors", {})) if msg is not None else {}
+        finally:
+            st.close()
+
     def serve(self) -> int:
         self.report("setup")
         cls = resolve_impl(self.spec["impl"])
         params = validate_params(cls, self.decl.params)
-        readers, writers = attach_stage_channels(self.run_id, self.graph, self.name)
+        writers = attach_writers(self.run_id, self.graph, self.name)
+        readers: dict[str, Slot | Ring] = {}
         stage = cls()
         ctx = StageContext(
             name=self.name, run=self.run_id, params=params, clock=self.graph.clock, rate_hz=self.decl.rate_hz,
@@ -99,23 +117,31 @@ class Host:
             threads=self.decl.thread_count, log=logging.getLogger(f"rtnav.{self.name}"))
         t0 = time.monotonic()
         stage.setup(ctx)
-        if "torch" in sys.modules:  # a model loaded in setup: hold its pool to the stage's share
-            sys.modules["torch"].set_num_threads(self.decl.thread_count)
-        self.setup_s = time.monotonic() - t0
-        self.runner = StageRunner(self.name, self.decl, stage, readers, writers, SpanRecorder(self.trace, self.gen),
-                                  heartbeat=lambda r: self.report())
-        self.report("ready")
-        go = "run" if self.spec["role"] == "run" else self.wait_for_go()
         try:
-            if go == "run":
-                claim_writers(writers, CLAIM_TIMEOUT_S)
-                self.report("running")
-                cmd = self.runner.run(self.command)
-                if cmd == "yield":
-                    release_writers(writers)
-                    self.report("yielded")
-                    return 0
-            self.report("stopped")
+            if "torch" in sys.modules:  # a model loaded in setup: hold its pool to the stage's share
+                sys.modules["torch"].set_num_threads(self.decl.thread_count)
+            self.setup_s = time.monotonic() - t0
+            self.report("ready")
+            go = "run" if self.spec["role"] == "run" else self.wait_for_go()
+            if go != "run":
+                self.report("stopped")
+                return 0
+            # Writers first: a replacement waits here until its predecessor has let go, and only then
+            # takes over its ring cursors, so no message is read twice or skipped.
+            claim_writers(writers, self.decl.hang_timeout_s)
+            readers = attach_readers(self.run_id, self.graph, self.name, self.predecessor_cursors())
+            self.runner = StageRunner(self.name, self.decl, stage, readers, writers,
+                                      SpanRecorder(self.trace, self.gen), heartbeat=lambda r: self.report())
+            self.report("running")
+            cmd = self.runner.run(self.command)
+            if cmd == "yield":
+                self.ring_cursors = {c: r.cursor for c, r in readers.items() if isinstance(r, Ring)}
+                self.report("yielded")  # cursors out before the writer roles go
+                release_writers(writers)
+            else:
+                self.report("stopped")
+            for r in readers.values():  # reader entries back before a possibly slow teardown
+                r.close()
             return 0
         finally:
             stage.teardown()
@@ -131,7 +157,7 @@ def host_stage(spec: dict[str, Any], signalled: Callable[[], bool]) -> int:
         return host.serve()
     except Exception as exc:
         traceback.print_exc()
-        host.error = f"{type(exc).__name__}: {exc}"
+        host.error = f"{type(exc).__name__}: {exc}"[:ERROR_MAX]
         host.report("failed")
         return 1
     finally:

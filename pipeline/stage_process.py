@@ -2,8 +2,8 @@
 
 Spawned (never forked) by the supervisor. Before anything heavy is imported it sizes the thread
 pools from the stage's `cpu`/`threads` settings and pins itself to its CPUs, so six processes do
-not oversubscribe two cores. It asks the kernel for SIGTERM when the supervisor dies and checks
-its parent on every loop, so it never outlives a supervisor killed with SIGKILL by more than 2 s.
+not oversubscribe two cores. It asks the kernel for SIGKILL when the supervisor dies (and checks
+its parent on every loop), so it never outlives a supervisor killed with SIGKILL.
 
 Exit codes: 0 after a `stop` or `yield` command, 1 when the stage failed (traceback in its log).
 """
@@ -28,10 +28,12 @@ def _limit_threads(threads: int, cpus: list[int] | None) -> None:
 
 
 def _die_with_parent(parent: int) -> None:
+    """SIGKILL when the supervisor dies, whatever this process is doing (a model load, a long step,
+    a C call): it owns no segment, and the next supervisor start sweeps the run's leftovers."""
     import ctypes
 
     libc = ctypes.CDLL(None, use_errno=True)
-    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
     if os.getppid() != parent:  # the parent died before prctl took effect
         sys.exit(0)
 

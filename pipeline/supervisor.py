@@ -26,8 +26,7 @@ import yaml
 
 from pipeline.channels import Channel, close_and_unlink, create_graph_channels
 from pipeline.control import ControlServer
-from pipeline.graph import Graph, StageDecl
-from pipeline.impl import ImplError, resolve_impl, validate_params
+from pipeline.graph import IMPL, Graph, StageDecl
 from pipeline.internal import (
     CONTROL_SPEC,
     SPAN_FIELDS,
@@ -43,6 +42,7 @@ from pipeline.runfolder import run_id_for, write_json
 from shm import Ring, Slot, sweep_stale
 
 LOOP_S = 0.05
+SWAP_TIMEOUT_S = 180.0
 STOP_GRACE_S = 1.5  # then SIGKILL: shutdown completes within 2 s
 MAX_BACKOFF_S = 30.0
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
@@ -84,6 +84,7 @@ class StageState:
     restarts: int = 0
     next_start: float | None = None
     ended: str | None = None  # why the stage is not running any more
+    revert: bool = False  # respawn the current impl when the yielding process exits
     spans: list[np.ndarray] = field(default_factory=list)
     final_status: dict[str, Any] = field(default_factory=dict)
     swap: dict[str, Any] | None = None
@@ -118,7 +119,9 @@ class Supervisor:
                     self.stop_reason = "duration"
                 elif all(s.ended for s in self.stages.values()):
                     self.stop_reason = "all stages ended"
-            return self._shutdown()
+            wall_s, cpu_s = self._shutdown()
+            self._cleanup()  # segments gone before the (slower) writing of results
+            return self._write_results(wall_s, cpu_s)
         except BaseException:
             self._kill_all()
             raise
@@ -150,34 +153,53 @@ class Supervisor:
         ru = resource.getrusage(resource.RUSAGE_SELF)
         return ru.ru_utime + ru.ru_stime
 
-    def _spawn(self, st: StageState, impl: str, role: str) -> Instance:
+    def _spawn(self, st: StageState, impl: str, role: str, predecessor: Instance | None = None) -> Instance:
         gen = st.gens
         st.gens += 1
-        status = Slot.create(self.run_id, status_channel(st.name, gen), STATUS_SPEC)
-        control = Slot.create(self.run_id, control_channel(st.name, gen), CONTROL_SPEC)
-        trace_owner = Ring.create(self.run_id, trace_channel(st.name, gen), TRACE_SPEC, depth=TRACE_DEPTH)
-        trace = Ring.attach(self.run_id, trace_channel(st.name, gen), TRACE_SPEC)
-        spec = {"run": self.run_id, "stage": st.name, "gen": gen, "impl": impl, "role": role,
-                "graph": self.graph.model_dump(mode="json"), "supervisor_pid": os.getpid(),
-                "threads": st.decl.thread_count, "cpu": st.decl.cpu}
-        spec_path = self.run_dir / "stages" / f"{st.name}.{gen}.json"
-        write_json(spec_path, spec)
-        log_path = self.run_dir / "logs" / f"{st.name}.{gen}.log"
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (str(PROJECT_ROOT), os.getcwd(),
-                                                         env.get("PYTHONPATH", "")) if p)
-        with open(log_path, "wb") as log:
-            proc = subprocess.Popen([sys.executable, "-m", "pipeline.stage_process", str(spec_path)],
-                                    stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                                    env=env, process_group=0)
+        made: list[Channel] = []
+        try:
+            status = Slot.create(self.run_id, status_channel(st.name, gen), STATUS_SPEC)
+            made.append(status)
+            control = Slot.create(self.run_id, control_channel(st.name, gen), CONTROL_SPEC)
+            made.append(control)
+            trace_owner = Ring.create(self.run_id, trace_channel(st.name, gen), TRACE_SPEC, depth=TRACE_DEPTH)
+            made.append(trace_owner)
+            trace = Ring.attach(self.run_id, trace_channel(st.name, gen), TRACE_SPEC)
+            made.append(trace)
+            spec = {"run": self.run_id, "stage": st.name, "gen": gen, "impl": impl, "role": role,
+                    "graph": self.graph.model_dump(mode="json"), "supervisor_pid": os.getpid(),
+                    "threads": st.decl.thread_count, "cpu": st.decl.cpu,
+                    "predecessor_gen": predecessor.gen if predecessor is not None else None}
+            spec_path = self.run_dir / "stages" / f"{st.name}.{gen}.json"
+            write_json(spec_path, spec)
+            log_path = self.run_dir / "logs" / f"{st.name}.{gen}.log"
+            env = dict(os.environ)
+            env["PYTHONPATH"] = os.pathsep.join(p for p in (str(PROJECT_ROOT), os.getcwd(),
+                                                             env.get("PYTHONPATH", "")) if p)
+            with open(log_path, "wb") as log:
+                proc = subprocess.Popen([sys.executable, "-m", "pipeline.stage_process", str(spec_path)],
+                                        stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                        env=env, process_group=0)
+        except BaseException:
+            close_and_unlink(made)
+            raise
         return Instance(st.name, gen, impl, proc, status, control, trace_owner, trace, time.monotonic(),
                         log_path)
+
+    @staticmethod
+    def _kill(inst: Instance) -> None:
+        """SIGKILL the stage's whole process group (its own workers included)."""
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(inst.proc.pid, signal.SIGKILL)
 
     # ---- the loop ------------------------------------------------------------------------------
     def _iterate(self) -> None:
         assert self.server is not None
         for conn, req in self.server.poll(LOOP_S):
-            self._handle(conn, req)
+            try:
+                self._handle(conn, req)
+            except Exception as exc:  # a bad request must never take the pipeline down
+                ControlServer.reply(conn, {"ok": False, "error": f"{type(exc).__name__}: {exc}"})
         now = time.monotonic()
         for st in self.stages.values():
             for inst in (st.current, st.standby):
@@ -205,16 +227,23 @@ class Supervisor:
         if inst is None:
             if st.next_start is not None and now >= st.next_start and st.swap is None:
                 st.next_start = None
-                st.current = self._spawn(st, st.impl, "run")
+                try:
+                    st.current = self._spawn(st, st.impl, "run")
+                except OSError as exc:
+                    st.ended = f"failed (cannot start: {exc})"
             return
         code = inst.proc.poll()
         if code is None:
-            self._check_heartbeat(inst, st.decl, now)
+            self._check_heartbeat(inst, st.decl)
             return
         status = self._retire(st, inst)
         st.current = None
-        if st.swap is not None and st.swap.get("phase") == "handover":
-            return  # the old process yielded to its replacement
+        if st.swap is not None:
+            return  # yielded (or died) during a swap: the swap decides what runs next
+        if st.revert:  # a swap failed after the old process had yielded: bring the old impl back
+            st.revert = False
+            st.next_start = now
+            return
         failed = code != 0
         policy = st.decl.restart
         wants = policy.policy == "always" or (policy.policy == "on-failure" and failed)
@@ -226,15 +255,12 @@ class Supervisor:
             why = status.get("error") or f"exit code {code}"
             st.ended = f"failed ({why})" if failed else "stopped"
 
-    @staticmethod
-    def _check_heartbeat(inst: Instance, decl: StageDecl, now: float) -> None:
+    def _check_heartbeat(self, inst: Instance, decl: StageDecl) -> None:
         status = inst.last_status()
         if status.get("state") != "running":
             return
-        hang_s = max(5.0, 20 * decl.budget_ms / 1000)
-        if (time.monotonic_ns() - status["heartbeat_ns"]) / 1e9 > hang_s:
-            with contextlib.suppress(ProcessLookupError):
-                inst.proc.kill()  # hung: its exit is handled (and restarted by policy) next loop
+        if (time.monotonic_ns() - status["heartbeat_ns"]) / 1e9 > decl.hang_timeout_s:
+            self._kill(inst)  # hung: its exit is handled (and restarted by policy) next loop
 
     # ---- hot swap --------------------------------------------------------------------------------
     def _start_swap(self, st: StageState, impl: str, conn: Any) -> str | None:
@@ -242,13 +268,15 @@ class Supervisor:
             return f"stage {st.name!r} is already being swapped"
         if st.current is None:
             return f"stage {st.name!r} is not running"
+        if not IMPL.match(impl):
+            return f"{impl!r}: expected 'package.module:Class'"
+        # The implementation is imported and its params checked in the new process, not here: an
+        # import of a model library must not stall the supervisor's loop.
         try:
-            cls = resolve_impl(impl)
-            validate_params(cls, st.decl.params)
-        except ImplError as exc:
-            return f"{impl}: {exc}"
+            st.standby = self._spawn(st, impl, "standby", predecessor=st.current)
+        except OSError as exc:
+            return f"cannot start the new implementation: {exc}"
         st.swap = {"impl": impl, "conn": conn, "phase": "setup", "requested": time.monotonic()}
-        st.standby = self._spawn(st, impl, "standby")
         return None
 
     def _advance_swap(self, st: StageState, now: float) -> None:
@@ -257,10 +285,14 @@ class Supervisor:
             return
         new = st.standby
         code = new.proc.poll()
-        if code is not None:  # the replacement died before taking over: keep the old one
+        if code is not None:  # the replacement died before taking over: keep (or bring back) the old one
             status = self._retire(st, new)
             st.standby = None
             st.swap = None
+            if st.current is None:
+                st.next_start = now
+            elif sw["phase"] == "handover":
+                st.revert = True  # the old one was told to yield: restart it once it has gone
             self._answer(sw, {"ok": False, "error": f"new implementation failed: "
                                                     f"{status.get('error') or f'exit code {code}'}"})
             return
@@ -268,23 +300,34 @@ class Supervisor:
         if sw["phase"] == "setup" and status.get("state") == "ready":
             sw["phase"] = "handover"
             sw["setup_s"] = status.get("setup_s")
+            sw["handover_at"] = now
             if st.current is not None:
                 st.current.command("yield")
             new.command("run")
-        elif sw["phase"] == "handover" and st.current is None and status.get("state") == "running" \
-                and status.get("first_out_ns"):
+        elif sw["phase"] == "handover":
+            old = st.current
+            if old is not None:
+                if old.last_status().get("state") == "yielded" and now - sw["handover_at"] > 2.0:
+                    self._kill(old)  # yielded but stuck in teardown
+                return
+            if status.get("state") != "running":
+                return
+            sw.setdefault("running_at", now)
+            if not status.get("first_out_ns") and now - sw["running_at"] < 2.0:
+                return  # wait a little for the first output, to measure the gap
             old_last = st.final_status.get("last_out_ns") or 0
-            gap_ms = (status["first_out_ns"] - old_last) / 1e6 if old_last else None
+            first = status.get("first_out_ns") or 0
+            gap_ms = (first - old_last) / 1e6 if old_last and first else None
             record = {"impl": sw["impl"], "from_impl": st.impl, "setup_s": sw.get("setup_s"),
                       "gap_ms": round(gap_ms, 3) if gap_ms is not None else None,
                       "at_s": round((time.monotonic_ns() - self.t0_ns) / 1e9, 3)}
             st.swaps.append(record)
             st.impl = sw["impl"]
             st.current, st.standby, st.swap = new, None, None
+            st.next_start, st.ended, st.revert = None, None, False
             self._answer(sw, {"ok": True, "stage": st.name, **record})
-        elif now - sw["requested"] > 120:
-            with contextlib.suppress(ProcessLookupError):
-                new.proc.kill()
+        if st.swap is not None and now - sw["requested"] > SWAP_TIMEOUT_S:
+            self._kill(new)  # its exit is handled above on the next loop
 
     @staticmethod
     def _answer(sw: dict[str, Any], doc: dict[str, Any]) -> None:
@@ -332,7 +375,8 @@ class Supervisor:
     def _instances(self) -> list[tuple[StageState, Instance]]:
         return [(st, i) for st in self.stages.values() for i in (st.current, st.standby) if i is not None]
 
-    def _shutdown(self) -> dict[str, Any]:
+    def _shutdown(self) -> tuple[float, float]:
+        """Stop every process (SIGKILL after the grace period), keep their spans; (wall s, CPU s)."""
         cpu_s = self._cpu_s() - self.cpu0
         wall_s = time.monotonic() - self.wall0
         for _st, inst in self._instances():
@@ -344,18 +388,18 @@ class Supervisor:
             try:
                 inst.proc.wait(left)
             except subprocess.TimeoutExpired:
-                inst.proc.kill()
+                self._kill(inst)
                 inst.proc.wait()
             self._retire(st, inst)
             st.current = st.standby = None
             if st.swap is not None:
                 self._answer(st.swap, {"ok": False, "error": "pipeline stopped during the swap"})
-        return self._write_results(wall_s, cpu_s)
+                st.swap = None
+        return wall_s, cpu_s
 
     def _kill_all(self) -> None:
         for _st, inst in self._instances():
-            with contextlib.suppress(ProcessLookupError):
-                inst.proc.kill()
+            self._kill(inst)
             inst.proc.wait()
             close_and_unlink(inst.channels())
 

@@ -109,12 +109,15 @@ class CellAccess:
         fence_acquire()
         return load_acquire(self.mm, self.bases[cell] + LOCK_OFFSET) == lock
 
-    def read(self, cell: int, out: dict[str, np.ndarray] | None = None) -> Message | None:
-        """Copy out a whole message, or None if the cell is busy or was rewritten while copying."""
+    def read(self, cell: int, out: dict[str, np.ndarray] | None = None, expect_seq: int = 0) -> Message | None:
+        """Copy out a whole message, or None if the cell is busy, was rewritten while copying, or (with
+        `expect_seq`) holds another message than that one."""
         snap = self.snapshot(cell)
         if snap is None:
             return None
         lock, seq, write_ns, sim_time, frame_id, meta = snap
+        if seq == 0 or (expect_seq and seq != expect_seq):
+            return None
         arrays = {}
         for name, view in self.ro_views(cell).items():
             if out is not None and name in out:

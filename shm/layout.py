@@ -7,6 +7,7 @@ layout, so a writer and its readers agree on offsets without any negotiation.
 
 from __future__ import annotations
 
+import math
 import re
 import struct
 from collections.abc import Mapping
@@ -68,7 +69,7 @@ class ArraySpec:
 
     @property
     def nbytes(self) -> int:
-        return int(np.prod(self.shape, dtype=np.int64)) * np.dtype(self.dtype).itemsize
+        return math.prod(self.shape) * np.dtype(self.dtype).itemsize  # Python ints: no overflow
 
 
 @dataclass(frozen=True)
@@ -132,7 +133,7 @@ class CellLayout:
         """numpy views of the arrays of the cell that starts at byte `base` of `buf`."""
         out = {}
         for a, off in zip(self.spec.arrays, self.array_offsets, strict=True):
-            v = np.frombuffer(buf, dtype=a.dtype, count=int(np.prod(a.shape, dtype=np.int64)),
+            v = np.frombuffer(buf, dtype=a.dtype, count=math.prod(a.shape),
                               offset=base + off).reshape(a.shape)
             if not writable:
                 v.flags.writeable = False
@@ -176,4 +177,4 @@ NONE_META = msgpack.packb(None)  # the common case, packed once
 
 
 def unpack_meta(blob: bytes) -> Any:
-    return None if blob == NONE_META else msgpack.unpackb(blob, raw=False)
+    return None if blob == NONE_META or not blob else msgpack.unpackb(blob, raw=False)

@@ -27,7 +27,7 @@ POLICIES = ("overwrite", "block")
 class Ring(Endpoint):
     """Ordered channel. The creator or an attached writer writes; `attach`ed readers read in order."""
 
-    def __init__(self, seg: Segment, reader: bool):
+    def __init__(self, seg: Segment, reader: bool, start_after: int | None = None):
         self.seg = seg
         self.channel = seg.channel
         self.cells = CellAccess(seg)
@@ -39,7 +39,7 @@ class Ring(Endpoint):
         self.drops = 0  # this reader's lost messages (overwrite policy)
         if reader:
             self._reader = seg.claim_reader()
-            self._cursor = seg.published()
+            self._cursor = seg.published() if start_after is None else min(start_after, seg.published())
             self._store_cursor()
 
     @classmethod
@@ -51,9 +51,10 @@ class Ring(Endpoint):
 
     @classmethod
     def attach(cls, run: str, channel: str, spec: MessageSpec | None = None, reader: bool = True,
-               wait_s: float = 0.0) -> Ring:
-        """Attach; a reader starts at the newest message published so far (it reads what follows)."""
-        return cls(Segment.attach(run, channel, "ring", spec, wait_s), reader=reader)
+               wait_s: float = 0.0, start_after: int | None = None) -> Ring:
+        """Attach; a reader reads what is published after the newest message so far, or after
+        message `start_after` (a hot-swapped stage continues where its predecessor stopped)."""
+        return cls(Segment.attach(run, channel, "ring", spec, wait_s), reader=reader, start_after=start_after)
 
     @property
     def spec(self) -> MessageSpec:
@@ -108,6 +109,11 @@ class Ring(Endpoint):
         off = self.seg.reader_offset(self._reader) + R_DROPS
         store_seq_cst(self.seg.mm, off, load_acquire(self.seg.mm, off) + n)
 
+    @property
+    def cursor(self) -> int:
+        """Sequence number of the last message this reader consumed."""
+        return self._cursor
+
     def pending(self) -> int:
         """Messages published but not yet read by this reader (may exceed depth: those are lost)."""
         return self.seg.published() - self._cursor
@@ -128,8 +134,8 @@ class Ring(Endpoint):
             if w - nxt >= self.depth:  # lapped: those cells already hold newer messages
                 self._drop(w - self.depth + 1 - nxt)
                 nxt = w - self.depth + 1
-            msg = self.cells.read(nxt % self.depth, out)
-            if msg is None or msg.seq != nxt:  # the writer is reusing this cell: nxt is lost
+            msg = self.cells.read(nxt % self.depth, out, expect_seq=nxt)
+            if msg is None:  # the writer is reusing this cell (or abandoned a write there): nxt is lost
                 self._drop(1)
                 self._cursor = nxt
                 self._store_cursor()

@@ -36,7 +36,7 @@ def _segment_is_stale(path: str) -> bool:
         with open(path, "rb") as f:
             head = f.read(OFF_CREATOR + 8)
         age = time.time() - os.stat(path).st_mtime
-    except FileNotFoundError:
+    except (FileNotFoundError, PermissionError):  # gone, or another user's: not ours to judge
         return False
     if len(head) < OFF_CREATOR + 8 or struct.unpack_from("<Q", head, OFF_MAGIC)[0] != MAGIC:
         creator = struct.unpack_from("<Q", head, OFF_CREATOR)[0] if len(head) >= OFF_CREATOR + 8 else 0
@@ -54,16 +54,16 @@ def _semaphore_is_stale(entry: str) -> bool:
 
 
 def sweep_stale(prefix: str = PREFIX) -> list[str]:
-    """Unlink every stale object under `prefix`; returns the /dev/shm names removed."""
+    """Unlink every stale object under `prefix`; returns the /dev/shm names removed. Objects this
+    user may not remove (another user's) are left alone."""
     removed = []
     for entry in list_objects(prefix):
-        if entry.startswith("sem."):
-            if _semaphore_is_stale(entry):
-                with contextlib.suppress(posix_ipc.ExistentialError):
+        with contextlib.suppress(posix_ipc.ExistentialError, posix_ipc.PermissionsError, PermissionError):
+            if entry.startswith("sem."):
+                if _semaphore_is_stale(entry):
                     posix_ipc.unlink_semaphore("/" + entry[4:])
                     removed.append(entry)
-        elif _segment_is_stale(os.path.join(SHM_DIR, entry)):
-            with contextlib.suppress(posix_ipc.ExistentialError):
+            elif _segment_is_stale(os.path.join(SHM_DIR, entry)):
                 posix_ipc.unlink_shared_memory("/" + entry)
                 removed.append(entry)
     return removed

@@ -178,3 +178,59 @@ def test_clock_flag_overrides_the_graph(tmp_path: Path, pipelines: list[Pipeline
     summary = json.loads((p.run_dir / "summary.json").read_text())
     assert summary["mode"] == "sync"
     assert "clock: sync" in (p.run_dir / "graph.yaml").read_text()
+
+
+def test_failed_swap_keeps_the_old_process(tmp_path: Path, pipelines: list[Pipeline]) -> None:
+    p = Pipeline(tmp_path, toy_chain(work_ms=5), duration=None)
+    pipelines.append(p)
+    before = p.wait_running()["stages"]["relay"]
+    bad = request(p.run_dir, {"cmd": "swap", "stage": "relay", "impl": ":X"}, timeout=30)
+    assert not bad["ok"] and "expected 'package.module:Class'" in bad["error"]
+    bad = request(p.run_dir, {"cmd": "swap", "stage": "relay", "impl": "pipeline.graph:Graph"}, timeout=60)
+    assert not bad["ok"] and "is not a Stage class" in bad["error"], bad
+    after = p.status()["stages"]["relay"]
+    assert after["pid"] == before["pid"] and after["state"] == "running" and after["restarts"] == 0
+    request(p.run_dir, {"cmd": "stop"})
+    assert p.wait_exit() == 0
+
+
+def ring_chain() -> dict:
+    """camera -> events (block ring) -> consumer -> out (ring): every frame must arrive exactly once."""
+    doc = toy_chain(work_ms=5)
+    frame = doc["channels"]["frames"]["arrays"]
+    doc["channels"] = {"frames": doc["channels"]["frames"],
+                       "events": {"kind": "ring", "depth": 8, "policy": "block", "arrays": frame, "meta_max": 256},
+                       "out": {"kind": "ring", "depth": 256, "arrays": frame, "meta_max": 256}}
+    doc["stages"] = {
+        "camera": {"impl": "stages.toy:FrameSource", "rate_hz": 30, "budget_ms": 10, "writes": ["events"]},
+        "consumer": {"impl": "stages.toy:PassThrough", "trigger": "events", "budget_ms": 10, "reads": ["events"],
+                     "writes": ["out"]},
+    }
+    return doc
+
+
+def test_swap_of_a_ring_reader_neither_repeats_nor_skips(tmp_path: Path, pipelines: list[Pipeline]) -> None:
+    from shm import Ring
+
+    p = Pipeline(tmp_path, ring_chain(), duration=None)
+    pipelines.append(p)
+    p.wait_running()
+    out = Ring.attach(p.run_id, "out")
+    frames: list[int] = []
+    swapped = request(p.run_dir, {"cmd": "swap", "stage": "consumer", "impl": "stages.toy:WarmupPassThrough"},
+                      timeout=60)
+    assert swapped["ok"], swapped
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        m = out.read(timeout=0.1)
+        if m is not None:
+            frames.append(m.meta["frame"])
+    while (m := out.read()) is not None:
+        frames.append(m.meta["frame"])
+    assert out.drops == 0
+    out.close()
+    assert frames and frames == list(range(frames[0], frames[0] + len(frames))), frames
+    request(p.run_dir, {"cmd": "stop"})
+    assert p.wait_exit() == 0
+    prof = p.profile()["stages"]
+    assert prof["camera"]["publish_timeouts"] == 0  # the standby never held the block ring full

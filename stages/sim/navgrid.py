@@ -1,0 +1,120 @@
+"""A top-down navigability grid (5 cm cells) and geodesic distances on it by fast marching.
+
+The grid is what every other part agrees on: kinematics refuses motion into non-navigable cells,
+episodes take their start and goal distances from it, metrics measure DTG on it. `free` is already
+eroded by the robot's radius, so the robot is a point on it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import skfmm
+
+RESOLUTION_M = 0.05
+
+
+@dataclass
+class NavGrid:
+    free: np.ndarray  # bool [rows (z), cols (x)], True where the robot's centre may be
+    origin: tuple[float, float]  # world (x, z) of the corner of cell (0, 0)
+    resolution: float = RESOLUTION_M
+    floor_y: float = 0.0
+
+    def cell(self, x: float, z: float) -> tuple[int, int]:
+        return (int(np.floor((z - self.origin[1]) / self.resolution)),
+                int(np.floor((x - self.origin[0]) / self.resolution)))
+
+    def centre(self, row: int, col: int) -> tuple[float, float]:
+        """World (x, z) of a cell's centre."""
+        return (self.origin[0] + (col + 0.5) * self.resolution, self.origin[1] + (row + 0.5) * self.resolution)
+
+    def inside(self, row: int, col: int) -> bool:
+        return 0 <= row < self.free.shape[0] and 0 <= col < self.free.shape[1]
+
+    def navigable(self, x: float, z: float) -> bool:
+        r, c = self.cell(x, z)
+        return self.inside(r, c) and bool(self.free[r, c])
+
+    def distance_field(self, targets: list[tuple[float, float]]) -> np.ndarray:
+        """Geodesic distance (m) from every cell to the nearest target point; inf where unreachable.
+
+        Fast marching (scikit-fmm) masked to the free space, so obstacles are walls, not costs.
+        """
+        phi = np.ones(self.free.shape)
+        for x, z in targets:
+            r, c = self.cell(x, z)
+            if self.inside(r, c):
+                phi[r, c] = -1.0
+        if not (phi < 0).any():
+            return np.full(self.free.shape, np.inf)
+        masked = np.ma.MaskedArray(phi, mask=~self.free)
+        try:
+            d = skfmm.distance(masked, dx=self.resolution)
+        except ValueError:  # every target is inside an obstacle
+            return np.full(self.free.shape, np.inf)
+        out = np.asarray(d.filled(np.inf), dtype=np.float64)
+        out[~self.free] = np.inf
+        # skfmm measures from the zero contour, half a cell out from each target cell's centre.
+        out = np.where(np.isfinite(out), out + self.resolution / 2, np.inf)
+        for x, z in targets:
+            r, c = self.cell(x, z)
+            if self.inside(r, c) and self.free[r, c]:
+                out[r, c] = 0.0
+        return out
+
+    def distance_at(self, field: np.ndarray, x: float, z: float) -> float:
+        r, c = self.cell(x, z)
+        return float(field[r, c]) if self.inside(r, c) else float("inf")
+
+    def geodesic(self, a: tuple[float, float], targets: list[tuple[float, float]]) -> float:
+        return self.distance_at(self.distance_field(targets), *a)
+
+    def path(self, field: np.ndarray, start: tuple[float, float],
+             max_steps: int = 100_000) -> list[tuple[float, float]]:
+        """Steepest descent on a distance field from `start` to its zero: cell centres, start first."""
+        r, c = self.cell(*start)
+        if not self.inside(r, c) or not np.isfinite(field[r, c]):
+            return []
+        pts = [start]
+        offsets = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
+        for _ in range(max_steps):
+            if field[r, c] == 0.0:
+                break
+            best, nxt = field[r, c], None
+            for dr, dc in offsets:
+                rr, cc = r + dr, c + dc
+                if self.inside(rr, cc) and field[rr, cc] < best:
+                    best, nxt = field[rr, cc], (rr, cc)
+            if nxt is None:
+                break
+            r, c = nxt
+            pts.append(self.centre(r, c))
+        return pts
+
+    def line_of_sight(self, a: tuple[float, float], b: tuple[float, float]) -> bool:
+        """True if the straight segment a-b stays on navigable cells (sampled every half cell)."""
+        n = max(1, int(np.ceil(np.hypot(b[0] - a[0], b[1] - a[1]) / (self.resolution / 2))))
+        t = np.linspace(0.0, 1.0, n + 1)
+        xs, zs = a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t
+        rows = np.floor((zs - self.origin[1]) / self.resolution).astype(int)
+        cols = np.floor((xs - self.origin[0]) / self.resolution).astype(int)
+        ok = (rows >= 0) & (rows < self.free.shape[0]) & (cols >= 0) & (cols < self.free.shape[1])
+        return bool(ok.all() and self.free[rows, cols].all())
+
+    def shortest_polyline(self, field: np.ndarray, start: tuple[float, float]) -> list[tuple[float, float]]:
+        """The descent path pulled taut: each point joined to the farthest later point in sight, so
+        the result is the straight segments a robot would drive, not a staircase of cells."""
+        cells = self.path(field, start)
+        if len(cells) < 3:
+            return cells
+        out = [cells[0]]
+        i = 0
+        while i < len(cells) - 1:
+            j = len(cells) - 1
+            while j > i + 1 and not self.line_of_sight(cells[i], cells[j]):
+                j -= 1
+            out.append(cells[j])
+            i = j
+        return out
