@@ -85,19 +85,27 @@ class NavGrid:
             best, nxt = field[r, c], None
             for dr, dc in offsets:
                 rr, cc = r + dr, c + dc
-                if self.inside(rr, cc) and field[rr, cc] < best:
-                    best, nxt = field[rr, cc], (rr, cc)
+                if not self.inside(rr, cc) or field[rr, cc] >= best:
+                    continue
+                if dr and dc and not (self.free[r + dr, c] and self.free[r, c + dc]):
+                    continue  # no cutting between two blocked cells' corners
+                best, nxt = field[rr, cc], (rr, cc)
             if nxt is None:
                 break
             r, c = nxt
             pts.append(self.centre(r, c))
         return pts
 
-    def line_of_sight(self, a: tuple[float, float], b: tuple[float, float]) -> bool:
-        """True if the straight segment a-b stays on navigable cells (sampled every half cell)."""
-        n = max(1, int(np.ceil(np.hypot(b[0] - a[0], b[1] - a[1]) / (self.resolution / 2))))
+    def line_of_sight(self, a: tuple[float, float], b: tuple[float, float], clearance: float = 0.02) -> bool:
+        """True if the straight segment a-b, widened by `clearance` on both sides, stays on navigable
+        cells (sampled every tenth of a cell), so a robot tracking it with centimetre error does too."""
+        length = float(np.hypot(b[0] - a[0], b[1] - a[1]))
+        n = max(1, int(np.ceil(length / (self.resolution / 10))))
         t = np.linspace(0.0, 1.0, n + 1)
         xs, zs = a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t
+        if length > 0:
+            nx, nz = -(b[1] - a[1]) / length * clearance, (b[0] - a[0]) / length * clearance
+            xs, zs = np.concatenate([xs, xs + nx, xs - nx]), np.concatenate([zs, zs + nz, zs - nz])
         rows = np.floor((zs - self.origin[1]) / self.resolution).astype(int)
         cols = np.floor((xs - self.origin[0]) / self.resolution).astype(int)
         ok = (rows >= 0) & (rows < self.free.shape[0]) & (cols >= 0) & (cols < self.free.shape[1])

@@ -71,11 +71,16 @@ def _split(rng: np.random.Generator, rects: list[tuple[float, float, float, floa
 
 
 def _wall_meshes(walls: list[Wall], color: tuple[int, int, int], b: SceneBuilder) -> None:
+    """Wall boxes with their doorway gaps, and a threshold of floor across each doorway."""
+    h = WALL_T / 2
     for wall in walls:
         pieces, start = [], wall.a
         for d in sorted(wall.doors):
             pieces.append((start, d - DOOR_W / 2))
             start = d + DOOR_W / 2
+            a0, a1, t0, t1 = d - DOOR_W / 2, d + DOOR_W / 2, wall.at - h - 0.01, wall.at + h + 0.01
+            b.add(quad(a0, t0, a1, t1, 0.0, FLOORS["default"]) if wall.horizontal
+                  else quad(t0, a0, t1, a1, 0.0, FLOORS["default"]))
         pieces.append((start, wall.b))
         for p0, p1 in pieces:
             if p1 - p0 < 0.01:

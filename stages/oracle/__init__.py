@@ -1,0 +1,1 @@
+"""The oracle agent: follows the true shortest path (privileged), the benchmark's upper bound."""

@@ -1,0 +1,110 @@
+"""The simulator proper, without the runtime: an episode's world state, stepping, rendering, scoring.
+
+`apply(cmd)` integrates one 1/30 s step with a velocity command (the `real` benchmark calls it on
+every wall-clock tick); `execute(action)` runs a discrete action's primitive to its end (the
+`sync` benchmark: the world waits). Both account path length, collisions and sim time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.errors import UserError
+from stages.sim.actions import Action, Primitive
+from stages.sim.episodes import Episode
+from stages.sim.kinematics import DT, IDLE, Command, Pose, step
+from stages.sim.metrics import EpisodeMetrics, score_episode, t_star_turn_aware
+from stages.sim.navgrid import NavGrid
+from stages.sim.render import CameraConfig, Frame, Renderer
+from stages.sim.scene import Scene
+
+EPISODE_LIMIT_S = 500.0
+
+
+@dataclass(frozen=True)
+class RobotLimits:
+    v_max: float = 0.25  # m/s, the speed of MoveForward
+    w_max: float = math.radians(30)  # rad/s, the rate of TurnLeft/Right
+    success_distance: float = 0.1  # HM3D-v1
+
+
+class Simulator:
+    def __init__(self, scene: Scene, grid: NavGrid, camera: CameraConfig, limits: RobotLimits = RobotLimits(),
+                 threads: int = 0):
+        self.scene = scene
+        self.grid = grid
+        self.limits = limits
+        self.renderer = Renderer(scene, camera, threads)
+        self.episode: Episode | None = None
+
+    def reset(self, episode: Episode) -> Pose:
+        """Start `episode`; a start inside an obstacle or a goal absent from the scene is an error."""
+        x, _, z = episode.start_position
+        if not self.grid.navigable(x, z):
+            raise UserError(f"episode {episode.episode_id}: start position ({x:.2f}, {z:.2f}) is inside an "
+                            f"obstacle of scene {episode.scene_id}")
+        targets = [(v.position[0], v.position[2]) for g in episode.goals for v in g.view_points]
+        if not targets or not self.scene.objects_of(episode.object_category):
+            raise UserError(f"episode {episode.episode_id}: goal category {episode.object_category!r} is absent "
+                            f"from scene {episode.scene_id}")
+        self.episode = episode
+        self.goal_field = self.grid.distance_field(targets)
+        self.pose = Pose(x, z, episode.start_yaw, 0.0)
+        self.d0 = self.grid.distance_at(self.goal_field, x, z)
+        self.shortest = self.grid.shortest_polyline(self.goal_field, (x, z))
+        self.t_star_turn = t_star_turn_aware(self.shortest, self.pose.yaw, self.limits.v_max, self.limits.w_max)
+        self.sim_time = 0.0
+        self.path_m = 0.0
+        self.collisions = 0
+        self.steps = 0
+        self.called_stop = False
+        return self.pose
+
+    @property
+    def done(self) -> bool:
+        return self.called_stop or self.sim_time >= EPISODE_LIMIT_S
+
+    def apply(self, cmd: Command) -> bool:
+        """One fixed step with `cmd`; True if the motion was blocked (a collision)."""
+        self.pose, collided, moved = step(self.pose, cmd, self.grid, DT)
+        self.sim_time += DT
+        self.path_m += moved
+        self.collisions += int(collided)
+        self.steps += 1
+        self._last_moved = moved
+        return collided
+
+    def stop(self) -> None:
+        self.called_stop = True
+
+    def execute(self, action: Action) -> None:
+        """Run a discrete action to completion (sync mode)."""
+        if action is Action.STOP:
+            self.stop()
+            return
+        prim = Primitive(action, self.pose)
+        moved = 0.0
+        while not self.done and (cmd := prim.command(self.pose, moved)) is not None:
+            self.apply(cmd)
+            moved = self._last_moved
+        if action is Action.IDLE:
+            self.apply(IDLE)
+
+    def dtg(self) -> float:
+        return self.grid.distance_at(self.goal_field, self.pose.x, self.pose.z)
+
+    def render(self, masks: bool = False) -> Frame:
+        return self.renderer.render(self.pose, masks=masks)
+
+    def score(self, completion_s: float) -> EpisodeMetrics:
+        assert self.episode is not None
+        e = self.episode
+        dtg = self.dtg()
+        return score_episode(episode_id=e.episode_id, scene_id=e.scene_id, object_category=e.object_category,
+                             called_stop=self.called_stop, dtg_m=dtg if np.isfinite(dtg) else 1e9,
+                             success_distance=self.limits.success_distance, d0=self.d0, path_m=self.path_m,
+                             completion_s=completion_s, collisions=self.collisions,
+                             t_star_turn_aware_s=self.t_star_turn)
