@@ -4,29 +4,51 @@ VENV := .venv
 PY := $(VENV)/bin/python
 INSTALLED := $(VENV)/.installed
 EXT := shm/_atomic$(shell $(PYTHON) -c "import sysconfig; print(sysconfig.get_config_var('EXT_SUFFIX'))")
+CACHE ?= $(or $(RTNAV_CACHE),$(HOME)/.cache/rtnav)
+export RTNAV_CACHE := $(CACHE)
+CATALOGUE := $(CACHE)/sweethome3d-furniture/catalogue.json
+VAL_MINI := data/objectnav/val_mini/val_mini.json.gz
+VAL := data/objectnav/val/val.json.gz
 
-.PHONY: run test build lint bench clean
+.PHONY: run test build assets data lint bench clean
 
 $(INSTALLED): requirements.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.txt
+	@# open3d needs libusb at import; install it where we may (root), else say so
+	@dpkg -s libusb-1.0-0 >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && \
+	  { apt-get install -y -q libusb-1.0-0 >/dev/null 2>&1 || { apt-get update -q >/dev/null && apt-get install -y -q libusb-1.0-0 >/dev/null; }; } \
+	  || { echo "install the Debian package libusb-1.0-0 (sudo apt-get install libusb-1.0-0)"; exit 1; }; }
 	touch $(INSTALLED)
 
 $(EXT): shm/_atomic.c setup.py $(INSTALLED)
 	$(PY) setup.py --quiet build_ext --inplace
 
+$(CATALOGUE): | $(INSTALLED)
+	$(PY) -m stages.sim.assets.fetch
+
+$(VAL_MINI): $(CATALOGUE) $(EXT)
+	$(PY) -m stages.sim.generate --seed 1 --scenes 3 --episodes-per-scene 10 --split val_mini --out data/objectnav
+
+$(VAL): $(CATALOGUE) $(EXT)
+	$(PY) -m stages.sim.generate --seed 2 --scenes 30 --episodes-per-scene 10 --split val --out data/objectnav
+
 build: $(INSTALLED) $(EXT)
+assets: $(CATALOGUE)
+data: $(VAL_MINI) $(VAL)
 
-run: build
-	$(PY) -m bench.transport
+run: build assets data
+	$(PY) -m pipeline run profiles/oracle.yaml --episodes $(VAL_MINI) --limit 3 --clock real
 
-test: build
+test: build assets
 	$(PY) -m ruff check .
 	$(PY) -m pytest
 
-bench: build
+bench: build assets
 	$(PY) -m bench.transport
+	$(PY) -m bench.pipeline
+	$(PY) -m bench.render
 
 clean:
-	rm -rf build $(EXT) .pytest_cache .hypothesis
+	rm -rf build $(EXT) .pytest_cache .hypothesis data runs

@@ -17,6 +17,7 @@ from pipeline.errors import UserError
 from pipeline.graph import Graph, load_graph
 from pipeline.profile import format_table
 from pipeline.runfolder import new_run_dir, read_json, resolve_run
+from pipeline.textable import table
 
 
 class Parser(argparse.ArgumentParser):
@@ -41,19 +42,33 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UserError(f"--duration {args.duration:g}: expected a positive number of seconds")
+    if args.limit is not None and args.limit < 1:
+        raise UserError(f"--limit {args.limit}: expected at least 1 episode")
+    if args.episodes is not None and not Path(args.episodes).exists():
+        raise UserError(f"--episodes {args.episodes}: no such file")
     graph = load_checked(args.graph, args.clock)
     run_dir = new_run_dir(args.out)
     print(f"run folder: {run_dir}", flush=True)
-    summary = Supervisor(graph, args.graph, run_dir).run(args.duration)
+    run_args = {k: v for k, v in (("episodes", args.episodes), ("limit", args.limit)) if v is not None}
+    summary = Supervisor(graph, args.graph, run_dir, run_args).run(args.duration)
     print(f"stopped: {summary['stop_reason']} after {summary['duration_s']:.1f} s; "
           f"supervisor CPU {summary['supervisor_cpu_pct']:.2f}% of one core")
     for name, s in summary["stages"].items():
-        if s["ended"] and s["ended"] != "stopped":
+        if s["ended"] and s["ended"] != "stopped" and not s["ended"].startswith("finished"):
             print(f"stage {name}: {s['ended']}")
+    if "episodes" in summary:
+        print(format_metrics(summary))
     profile = read_json(run_dir / "profile.json")
     print(format_table(profile))
     write_plots(run_dir, profile)
     return 0
+
+
+def format_metrics(summary: dict) -> str:
+    keys = [("episodes", "episodes", "d"), ("success_rate", "SR", ".3f"), ("spl", "SPL", ".3f"),
+            ("dtg_m", "DTG m", ".2f"), ("sct", "SCT", ".3f"), ("sct_turn_aware", "SCT turn-aware", ".3f"),
+            ("sim_missed_ticks_pct", "sim missed ticks", ".2%")]
+    return table([summary], [(k, h, f) for k, h, f in keys if summary.get(k) is not None])
 
 
 def write_plots(run_dir: Path, profile: dict) -> None:
@@ -115,6 +130,8 @@ def build_parser() -> Parser:
     r.add_argument("--out", help="run folder (default: a new folder under runs/)")
     r.add_argument("--duration", type=float, help="seconds to run (default: until stopped)")
     r.add_argument("--clock", choices=["real", "sync"], help="override the graph's clock")
+    r.add_argument("--episodes", help="episode file (habitat ObjectNav json.gz) for the stages that run episodes")
+    r.add_argument("--limit", type=int, help="run at most N episodes")
     r.set_defaults(fn=cmd_run)
     c = sub.add_parser("check", help="validate a graph file and its implementations")
     c.add_argument("graph")

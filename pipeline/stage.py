@@ -11,6 +11,7 @@ import logging
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -54,10 +55,17 @@ class StageContext:
     writes: dict[str, MessageSpec]
     threads: int
     log: logging.Logger
+    run_dir: Path | None = None  # where a stage may write its own results (episodes.jsonl, ...)
+    run_args: dict[str, Any] = field(default_factory=dict)  # `run --episodes FILE --limit N`
+    finished: str | None = None
 
     @staticmethod
     def now_ns() -> int:
         return time.monotonic_ns()
+
+    def finish(self, reason: str) -> None:
+        """Ask for the whole pipeline to stop after this step (e.g. the last episode is done)."""
+        self.finished = reason
 
 
 class Stage:

@@ -12,6 +12,7 @@ import sys
 import time
 import traceback
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from pipeline.channels import attach_readers, attach_writers, claim_writers, release_writers
@@ -52,6 +53,7 @@ class Host:
         self.state = "setup"
         self.error = ""
         self.ring_cursors: dict[str, int] = {}
+        self.ctx: StageContext | None = None
 
     def report(self, state: str | None = None, runner: StageRunner | None = None) -> None:
         if state is not None:
@@ -69,9 +71,12 @@ class Host:
         })
 
     def command(self) -> str | None:
-        """'stop' on a signal or a dead supervisor, else the newest command from the control slot."""
+        """'stop' on a signal or a dead supervisor, 'finish' when the stage asked for the end, else the
+        newest command from the control slot."""
         if self.signalled() or os.getppid() != self.parent:
             return "stop"
+        if self.ctx is not None and self.ctx.finished:
+            return "finish"
         if self.control.latest_seq() != self._last_ctl:
             msg = self.control.read()
             if msg is not None:
@@ -114,7 +119,10 @@ class Host:
             budget_ms=self.decl.budget_ms,
             reads={c: self.graph.channels[c].message_spec() for c in self.decl.reads},
             writes={c: self.graph.channels[c].message_spec() for c in self.decl.writes},
-            threads=self.decl.thread_count, log=logging.getLogger(f"rtnav.{self.name}"))
+            threads=self.decl.thread_count, log=logging.getLogger(f"rtnav.{self.name}"),
+            run_dir=Path(self.spec["run_dir"]) if self.spec.get("run_dir") else None,
+            run_args=dict(self.spec.get("run_args") or {}))
+        self.ctx = ctx
         t0 = time.monotonic()
         stage.setup(ctx)
         try:
@@ -138,6 +146,9 @@ class Host:
                 self.ring_cursors = {c: r.cursor for c, r in readers.items() if isinstance(r, Ring)}
                 self.report("yielded")  # cursors out before the writer roles go
                 release_writers(writers)
+            elif cmd == "finish":
+                self.error = ctx.finished or ""
+                self.report("finished")
             else:
                 self.report("stopped")
             for r in readers.values():  # reader entries back before a possibly slow teardown

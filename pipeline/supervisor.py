@@ -11,6 +11,7 @@ sweeps the segments it left.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import resource
 import signal
@@ -93,11 +94,12 @@ class StageState:
 
 
 class Supervisor:
-    def __init__(self, graph: Graph, graph_file: str, run_dir: Path):
+    def __init__(self, graph: Graph, graph_file: str, run_dir: Path, run_args: dict[str, Any] | None = None):
         self.graph = graph
         self.graph_file = graph_file
         self.run_dir = run_dir
         self.run_id = run_id_for(run_dir)
+        self.run_args = run_args or {}
         self.stages = {n: StageState(n, d, d.impl) for n, d in graph.stages.items()}
         self.channels: dict[str, Channel] = {}
         self.server: ControlServer | None = None
@@ -169,7 +171,8 @@ class Supervisor:
             spec = {"run": self.run_id, "stage": st.name, "gen": gen, "impl": impl, "role": role,
                     "graph": self.graph.model_dump(mode="json"), "supervisor_pid": os.getpid(),
                     "threads": st.decl.thread_count, "cpu": st.decl.cpu,
-                    "predecessor_gen": predecessor.gen if predecessor is not None else None}
+                    "predecessor_gen": predecessor.gen if predecessor is not None else None,
+                    "run_dir": str(self.run_dir.resolve()), "run_args": self.run_args}
             spec_path = self.run_dir / "stages" / f"{st.name}.{gen}.json"
             write_json(spec_path, spec)
             log_path = self.run_dir / "logs" / f"{st.name}.{gen}.log"
@@ -238,6 +241,10 @@ class Supervisor:
             return
         status = self._retire(st, inst)
         st.current = None
+        if status.get("state") == "finished":
+            st.ended = f"finished ({status.get('error')})"
+            self.stop_reason = f"stage {st.name} finished: {status.get('error')}"
+            return
         if st.swap is not None:
             return  # yielded (or died) during a swap: the swap decides what runs next
         if st.revert:  # a swap failed after the old process had yielded: bring the old impl back
@@ -422,7 +429,16 @@ class Supervisor:
             profile["stages"][n]["trace_drops"] = st.final_status.get("trace_drops", 0)
         write_json(self.run_dir / "profile.json", profile)
         write_json(self.run_dir / "trace.json", chrome_trace(spans, self.t0_ns))
-        summary = {"graph": self.graph_file, "mode": self.graph.clock, "duration_s": round(wall_s, 3),
+        for p in profile["stages"].values():
+            total = p["steps"] + p["missed_ticks"]
+            p["missed_ticks_pct"] = round(100 * p["missed_ticks"] / total, 3) if p["target_hz"] and total else None
+        metrics_path = self.run_dir / "metrics.json"  # written by a stage that scores episodes
+        metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
+        sim_stage = metrics.pop("sim_stage", None)
+        if sim_stage in profile["stages"]:
+            pct = profile["stages"][sim_stage]["missed_ticks_pct"]
+            metrics["sim_missed_ticks_pct"] = None if pct is None else round(pct / 100, 5)
+        summary = {**metrics, "graph": self.graph_file, "mode": self.graph.clock, "duration_s": round(wall_s, 3),
                    "stop_reason": self.stop_reason,
                    "supervisor_cpu_pct": round(100 * cpu_s / wall_s, 3) if wall_s > 0 else None,
                    "stages": {n: {"impl": st.impl, "restarts": st.restarts, "ended": st.ended}

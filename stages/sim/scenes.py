@@ -27,7 +27,7 @@ def load_scene(scene_id: str, catalogue: list[Model] | None = None) -> Scene:
     return generate_scene(int(m.group(1)), catalogue if catalogue is not None else load_catalogue())
 
 
-@functools.lru_cache(maxsize=8)
+@functools.lru_cache(maxsize=64)
 def cached_scene(scene_id: str) -> Scene:
     return load_scene(scene_id)
 

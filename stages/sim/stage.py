@@ -1,0 +1,189 @@
+"""The sim stage: the embedded ObjectNav benchmark as a pipeline stage.
+
+`real`: every 30 Hz wall-clock tick integrates one step with the newest command (the previous one
+stays active until a newer arrives; commands computed from an older state than the last applied
+are dropped, by step id) and publishes the state; RGB-D is rendered and published at `camera_hz`.
+`sync`: the world waits: a tick without a new command does nothing; a new command is applied for
+one step (velocities) or to its end (a discrete action), then the state and a fresh frame go out.
+Each finished episode is one line of `episodes.jsonl` in the run folder; after the last, the
+aggregate goes to `metrics.json` and the stage ends the run.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from pipeline.errors import UserError
+from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext
+from shm import MessageSpec
+from stages.sim.actions import Action
+from stages.sim.episodes import Episode, read_episodes
+from stages.sim.kinematics import Command
+from stages.sim.metrics import EpisodeMetrics, aggregate
+from stages.sim.render import CameraConfig
+from stages.sim.scenes import cached_scene, navgrid_of
+from stages.sim.simulator import RobotLimits, Simulator
+
+PATH_POINTS = 256
+
+
+class SimParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    episodes: str = ""  # overridden by `run --episodes`
+    limit: int | None = Field(default=None, ge=1)
+    width: int = Field(default=640, ge=8)
+    height: int = Field(default=480, ge=8)
+    hfov_deg: float = Field(default=79.0, gt=0, lt=180)
+    camera_height: float = 0.88
+    min_depth: float = 0.5
+    max_depth: float = 5.0
+    camera_hz: float = Field(default=10.0, gt=0, le=30)
+    success_distance: float = Field(default=0.1, gt=0)
+    agent: str = "unknown"  # recorded in metrics.json
+
+
+class SimStage(Stage):
+    """Reads `cmd`; writes `state` (every tick), `obs` (RGB-D at camera_hz), `oracle_path` (privileged)."""
+
+    Params = SimParams
+
+    @classmethod
+    def check_channels(cls, reads: dict[str, MessageSpec], writes: dict[str, MessageSpec], params: BaseModel) -> None:
+        missing = {"cmd"} - set(reads) | ({"state", "obs"} - set(writes))
+        if missing:
+            raise ValueError(f"SimStage needs channels {sorted(missing)} (reads cmd; writes state, obs)")
+        obs = {a.name: a for a in writes["obs"].arrays}
+        p = params
+        want = {"rgb": ("|u1", (p.height, p.width, 3)), "depth": ("<f4", (p.height, p.width))}
+        for name, (dtype, shape) in want.items():
+            if name not in obs or (obs[name].dtype, obs[name].shape) != (dtype, shape):
+                raise ValueError(f"channel 'obs' must hold {name}: {dtype}{list(shape)} for a {p.width}x{p.height} "
+                                 "camera")
+
+    def setup(self, ctx: StageContext) -> None:
+        super().setup(ctx)
+        p = ctx.params
+        path = ctx.run_args.get("episodes") or p.episodes
+        if not path:
+            raise UserError("SimStage: no episodes (give `run --episodes FILE` or params.episodes)")
+        self.episodes: list[Episode] = read_episodes(path)
+        limit = ctx.run_args.get("limit") or p.limit
+        if limit:
+            self.episodes = self.episodes[:limit]
+        if not self.episodes:
+            raise UserError(f"{path}: no episodes")
+        self.camera = CameraConfig(p.width, p.height, p.hfov_deg, p.camera_height, p.min_depth, p.max_depth)
+        self.limits = RobotLimits(success_distance=p.success_distance)
+        self.sync = ctx.clock == "sync"
+        self.render_every = max(1, round(30.0 / p.camera_hz))
+        self.results: list[EpisodeMetrics] = []
+        self.index = -1
+        self.step_id = 0
+        self.last_cmd_step = -1
+        self.command = Command()
+        self.sims: dict[str, Simulator] = {}
+        for e in self.episodes:  # build every scene (mesh, grid, ray-casting scene) now, not on the clock
+            if e.scene_id not in self.sims:
+                scene = cached_scene(e.scene_id)
+                self.sims[e.scene_id] = Simulator(scene, navgrid_of(scene), self.camera, self.limits,
+                                                  threads=ctx.threads)
+        self._next_episode()
+
+    def _next_episode(self) -> None:
+        self.index += 1
+        e = self.episodes[self.index]
+        self.sim = self.sims[e.scene_id]
+        self.sim.reset(e)
+        self.command = Command()
+        self.action: Any = None
+        self.wall0 = time.monotonic()
+        self.publish_path = True
+        self.fresh = True  # a new episode's first state goes out without waiting for a command
+        self.tick = 0
+
+    def _end_episode(self) -> None:
+        completion = self.sim.sim_time if self.sync else time.monotonic() - self.wall0
+        m = self.sim.score(completion)
+        self.results.append(m)
+        run_dir = self.ctx.run_dir
+        if run_dir is not None:
+            with open(run_dir / "episodes.jsonl", "a") as f:
+                f.write(json.dumps(m.to_json()) + "\n")
+        if self.index + 1 >= len(self.episodes):
+            if run_dir is not None:
+                doc = {"agent": self.ctx.params.agent, "sim_stage": self.ctx.name, **aggregate(self.results)}
+                tmp = run_dir / ".metrics.json.tmp"
+                tmp.write_text(json.dumps(doc, indent=1))
+                tmp.replace(run_dir / "metrics.json")
+            self.ctx.finish(f"{len(self.results)} episodes done")
+        else:
+            self._next_episode()
+
+    def _take_command(self, msg: Any) -> bool:
+        """Adopt the newest command if it is newer than the last applied; True if it was."""
+        if msg is None or not isinstance(msg.meta, dict):
+            return False
+        step = int(msg.meta.get("step", -1))
+        if msg.meta.get("episode") != self.sim.episode.episode_id or step <= self.last_cmd_step:
+            return False  # stale: computed from an older state, or for the previous episode
+        self.last_cmd_step = step
+        action = msg.meta.get("action")
+        if action is not None:
+            self.action = Action[action]
+            self.command = Command()
+        else:
+            self.action = None
+            v, w, pr = (float(x) for x in msg.arrays["cmd"])
+            self.command = Command(v, w, pr)
+        return True
+
+    def step(self, inputs: Inputs) -> Outputs | None:
+        new = self._take_command(inputs.get("cmd"))
+        if self.sync:
+            if not new and not self.fresh:
+                return None  # the world waits for the agent
+            self.fresh = False
+            if new:  # (a fresh episode publishes its start state without moving)
+                if self.action is not None:
+                    self.sim.execute(self.action)
+                else:
+                    self.sim.apply(self.command)
+            render = True
+        else:
+            if self.action is Action.STOP:
+                self.sim.stop()
+            elif self.action is not None:
+                self.sim.execute(self.action)  # real mode holds a discrete action to its end
+                self.action = None
+            else:
+                self.sim.apply(self.command)
+            render = self.tick % self.render_every == 0
+        self.tick += 1
+        self.step_id += 1
+        out = self._outputs(render)
+        if self.sim.done:
+            self._end_episode()
+        return out
+
+    def _outputs(self, render: bool) -> Outputs:
+        s, e = self.sim, self.sim.episode
+        meta = {"step": self.step_id, "episode": e.episode_id, "scene": e.scene_id, "category": e.object_category,
+                "sim_time": round(s.sim_time, 4), "done": s.done, "cmd_step": self.last_cmd_step}
+        pose = np.array([s.pose.x, s.pose.z, s.pose.yaw, s.pose.pitch])
+        out: Outputs = {"state": Out({"pose": pose}, meta, sim_time=s.sim_time, frame_id=self.step_id)}
+        if render:
+            frame = s.render(masks=False)
+            out["obs"] = Out({"rgb": frame.rgb, "depth": frame.depth, "pose": pose}, meta, sim_time=s.sim_time,
+                             frame_id=self.step_id)
+        if self.publish_path and "oracle_path" in self.ctx.writes:
+            path = np.zeros((PATH_POINTS, 2))
+            pts = np.asarray(s.shortest[:PATH_POINTS] or [(s.pose.x, s.pose.z)])
+            path[: len(pts)] = pts
+            out["oracle_path"] = Out({"path": path}, {"episode": e.episode_id, "n": len(pts)})
+            self.publish_path = False
+        return out

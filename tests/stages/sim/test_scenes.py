@@ -1,0 +1,95 @@
+"""Generated apartments: determinism, room priors, connectivity, rendering and navigability."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+
+import numpy as np
+import pytest
+
+from pipeline.errors import UserError
+from stages.sim.kinematics import Pose
+from stages.sim.render import CameraConfig, Renderer
+from stages.sim.scene import CATEGORY_ID
+from stages.sim.scenegen import generate_scene
+from stages.sim.scenes import load_scene, navgrid_of
+
+
+def digest(scene) -> str:
+    return hashlib.sha256(scene.vertices.tobytes() + scene.triangles.tobytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def scene(catalogue):
+    return generate_scene(11, catalogue)
+
+
+def test_same_seed_same_scene(catalogue, scene) -> None:
+    again = generate_scene(11, catalogue)
+    assert digest(again) == digest(scene)
+    assert [(o.category, o.position) for o in again.objects] == [(o.category, o.position) for o in scene.objects]
+    assert digest(generate_scene(12, catalogue)) != digest(scene)
+
+
+def test_rooms_follow_priors_and_all_connect(scene) -> None:
+    kinds = {r.room_id: r.kind for r in scene.rooms}
+    assert 3 <= len(scene.rooms) <= 8 and kinds[0] == "living room" and "bathroom" in kinds.values()
+    for o in scene.objects:
+        if o.category in ("bed", "toilet", "tv", "couch"):
+            assert kinds[o.room_id] == {"bed": "bedroom", "toilet": "bathroom", "tv": "living room",
+                                        "couch": "living room"}[o.category]
+    grid = navgrid_of(scene)
+    rows, cols = np.nonzero(grid.free)
+    field = grid.distance_field([grid.centre(int(rows[len(rows) // 2]), int(cols[len(cols) // 2]))])
+    for r in scene.rooms:  # every room has free floor reachable from every other
+        x0, z0, x1, z1 = r.rect
+        xs = grid.origin[0] + (cols + 0.5) * grid.resolution
+        zs = grid.origin[1] + (rows + 0.5) * grid.resolution
+        inside = (xs > x0) & (xs < x1) & (zs > z0) & (zs < z1)
+        assert np.isfinite(field[rows[inside], cols[inside]]).mean() > 0.8, r.kind
+
+
+def test_render_depth_and_masks(scene) -> None:
+    cam = CameraConfig(80, 60)
+    r = Renderer(scene, cam, threads=1)
+    room = scene.rooms[0]
+    x0, z0, x1, _z1 = room.rect
+    # Stand 1.5 m from the room's -z wall, looking straight at it (yaw 0 faces -z), camera level.
+    grid = navgrid_of(scene)
+    x = next(xx for xx in np.linspace(x0 + 0.5, x1 - 0.5, 20) if grid.navigable(xx, z0 + 1.5))
+    frame = r.render(Pose(float(x), z0 + 1.5, 0.0, 0.0))
+    assert frame.rgb.shape == (60, 80, 3) and frame.depth.shape == (60, 80)
+    assert frame.depth.min() >= cam.min_depth and frame.depth.max() <= cam.max_depth
+    centre = frame.depth[28:32, 38:42]
+    assert np.median(centre) <= 1.5 + 1e-3  # the wall, or something standing in front of it
+    seen = set(np.unique(frame.category)) - {0}
+    ids = set(np.unique(frame.instance)) - {0}
+    assert all(CATEGORY_ID[scene.objects[i - 1].category] in seen for i in ids)
+
+
+def test_a_wall_seen_head_on_is_at_its_distance(catalogue) -> None:
+    scene = generate_scene(11, catalogue)
+    r = Renderer(scene, CameraConfig(40, 30, hfov_deg=30), threads=1)
+    room = scene.rooms[0]
+    x0, z0, x1, _z1 = room.rect
+    grid = navgrid_of(scene)
+    for x in np.linspace(x0 + 0.3, x1 - 0.3, 30):  # a column with nothing between camera and wall
+        frame = r.render(Pose(float(x), z0 + 1.2, 0.0, 0.0))
+        if (frame.instance[12:18, 17:23] == 0).all() and grid.navigable(float(x), z0 + 1.2):
+            assert np.median(frame.depth[12:18, 17:23]) == pytest.approx(1.2, abs=0.01)
+            return
+    pytest.skip("no clear view of the wall in this scene")
+
+
+def test_unknown_scene_is_a_one_line_error() -> None:
+    with pytest.raises(UserError, match=r"unknown scene 'hm3d/x\.glb'"):
+        load_scene("hm3d/x.glb")
+
+
+def test_navigability_is_eroded_by_the_radius(scene) -> None:
+    grid = navgrid_of(scene, robot_radius=0.18)
+    wide = navgrid_of(scene, robot_radius=0.30)
+    assert wide.free.sum() < grid.free.sum()
+    assert not (wide.free & ~grid.free).any()
+    assert math.isclose(grid.resolution, 0.05)
