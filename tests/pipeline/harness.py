@@ -19,7 +19,8 @@ _n = itertools.count()
 
 
 class Pipeline:
-    def __init__(self, tmp_path: Path, doc: dict[str, Any], duration: float | None = None, clock: str | None = None):
+    def __init__(self, tmp_path: Path, doc: dict[str, Any], duration: float | None = None, clock: str | None = None,
+                 extra: list[str] | None = None):
         # The folder name starts the shm run id, so the test-wide leak check covers it.
         self.run_dir = tmp_path / f"pytest{os.getpid()}-p{next(_n)}"
         graph = write_graph(tmp_path, doc, f"{self.run_dir.name}.yaml")
@@ -28,6 +29,7 @@ class Pipeline:
             cmd += ["--duration", str(duration)]
         if clock is not None:
             cmd += ["--clock", clock]
+        cmd += extra or []
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.output = ""
 

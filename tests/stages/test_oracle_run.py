@@ -1,0 +1,40 @@
+"""The oracle under the real supervisor, in both modes: the benchmark's sanity check end to end."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from stages.sim.episodes import write_split
+from stages.sim.generate import TARGETS, generate
+from tests.pipeline.harness import Pipeline, processes_mentioning
+
+
+@pytest.fixture(scope="module")
+def episode_file(tmp_path_factory: pytest.TempPathFactory) -> str:
+    out = tmp_path_factory.mktemp("episodes")
+    return str(write_split(out, "val_mini", generate(seed=9, scenes=1, per_scene=2), list(TARGETS)))
+
+
+@pytest.mark.parametrize("clock", ["real", "sync"])
+def test_oracle_episode_under_the_supervisor(tmp_path: Path, episode_file: str, clock: str) -> None:
+    doc = (Path(__file__).parents[2] / "profiles" / "oracle.yaml").read_text()
+    import yaml
+
+    p = Pipeline(tmp_path, yaml.safe_load(doc), clock=clock, extra=["--episodes", episode_file, "--limit", "1"])
+    try:
+        assert p.wait_exit(timeout=240) == 0, p.output
+    finally:
+        p.kill()
+    assert processes_mentioning(str(p.run_dir)) == []
+    summary = json.loads((p.run_dir / "summary.json").read_text())
+    assert summary["stop_reason"].startswith("stage sim finished")
+    assert summary["episodes"] == 1 and summary["success_rate"] == 1.0, summary
+    assert summary["spl"] >= 0.95 and summary["sct_turn_aware"] >= 0.9, summary
+    if clock == "real":
+        assert summary["sim_missed_ticks_pct"] <= 0.01, summary  # the world kept >= 99% of its ticks
+    lines = (p.run_dir / "episodes.jsonl").read_text().splitlines()
+    assert len(lines) == 1 and json.loads(lines[0])["success"] is True
+    assert "SCT turn-aware" in p.output
