@@ -71,36 +71,50 @@ def _material_of(visual: object) -> tuple[Material, np.ndarray | None]:
     return Material(np.asarray(color[:3], dtype=np.uint8)), None
 
 
+def from_trimesh(loaded: object) -> TriMesh:
+    """A trimesh Scene or Trimesh as our triangle arrays, one material per sub-mesh (unscaled)."""
+    verts, tris, tri_mat, tri_uv, materials = [], [], [], [], []
+    offset = 0
+    geoms = loaded.dump() if isinstance(loaded, trimesh.Scene) else [loaded]
+    for geom in geoms:
+        if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
+            continue
+        f = np.asarray(geom.faces, np.int32)
+        v = np.asarray(geom.vertices, np.float32)
+        colors = getattr(geom.visual, "vertex_colors", None) if geom.visual.kind == "vertex" else None
+        if colors is not None:  # per-vertex colours (HM3D's semantic meshes): one material per face colour
+            face_rgb = np.asarray(colors)[f[:, 0], :3].astype(np.uint8)
+            uniq, inv = np.unique(face_rgb, axis=0, return_inverse=True)
+            materials += [Material(c) for c in uniq]
+            tri_mat.append((inv.reshape(-1) + len(materials) - len(uniq)).astype(np.int32))
+            tri_uv.append(np.zeros((len(f), 3, 2), np.float32))
+        else:
+            mat, uv = _material_of(geom.visual)
+            materials.append(mat)
+            tri_mat.append(np.full(len(f), len(materials) - 1, np.int32))
+            tri_uv.append(uv[f] if uv is not None and len(uv) == len(v) else np.zeros((len(f), 3, 2), np.float32))
+        verts.append(v)
+        tris.append(f + offset)
+        offset += len(v)
+    if not verts:
+        raise ValueError("no triangles")
+    return TriMesh(np.concatenate(verts), np.concatenate(tris), np.concatenate(tri_mat), np.concatenate(tri_uv),
+                   materials)
+
+
 @functools.lru_cache(maxsize=256)
 def load_model(model: Model, root: Path | None = None) -> TriMesh:
     path = _extract(model, root or cache_dir())
     try:
-        scene = trimesh.load(str(path), force="scene", process=False)
+        mesh = from_trimesh(trimesh.load(str(path), force="scene", process=False))
     except Exception as exc:  # a broken model file: say which
         raise UserError(f"{path}: cannot load model {model.id!r} ({exc})") from None
-    verts, tris, tri_mat, tri_uv, materials = [], [], [], [], []
-    offset = 0
-    for geom in scene.dump() if hasattr(scene, "dump") else [scene]:
-        if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
-            continue
-        mat, uv = _material_of(geom.visual)
-        materials.append(mat)
-        v = np.asarray(geom.vertices, np.float32)
-        f = np.asarray(geom.faces, np.int32)
-        verts.append(v)
-        tris.append(f + offset)
-        tri_mat.append(np.full(len(f), len(materials) - 1, np.int32))
-        tri_uv.append(uv[f] if uv is not None and len(uv) == len(v) else np.zeros((len(f), 3, 2), np.float32))
-        offset += len(v)
-    if not verts:
-        raise UserError(f"{path}: model {model.id!r} has no triangles")
-    v = np.concatenate(verts)
+    v = mesh.vertices
     lo, hi = v.min(axis=0), v.max(axis=0)
     ext = np.maximum(hi - lo, 1e-6)
     v = (v - (lo + hi) / 2) / ext * np.asarray(model.size_m, np.float32)
     v[:, 1] += model.size_m[1] / 2
-    return TriMesh(v.astype(np.float32), np.concatenate(tris), np.concatenate(tri_mat), np.concatenate(tri_uv),
-                   materials)
+    return TriMesh(v.astype(np.float32), mesh.triangles, mesh.tri_material, mesh.tri_uv, mesh.materials)
 
 
 def box(size: tuple[float, float, float], color: tuple[int, int, int], bottom: bool = True) -> TriMesh:
