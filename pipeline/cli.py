@@ -51,6 +51,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"run folder: {run_dir}", flush=True)
     run_args = {k: v for k, v in (("episodes", args.episodes), ("limit", args.limit)) if v is not None}
     summary = Supervisor(graph, args.graph, run_dir, run_args).run(args.duration)
+    if summary.get("user_error"):
+        raise UserError(summary["user_error"])
     print(f"stopped: {summary['stop_reason']} after {summary['duration_s']:.1f} s; "
           f"supervisor CPU {summary['supervisor_cpu_pct']:.2f}% of one core")
     for name, s in summary["stages"].items():
@@ -58,6 +60,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"stage {name}: {s['ended']}")
     if "episodes" in summary:
         print(format_metrics(summary))
+        behind = summary.get("sim_missed_ticks_pct")
+        if summary["mode"] == "real" and behind is not None and behind > 0.01:
+            print(f"warning: the simulator fell behind: it missed {behind:.1%} of its 30 Hz ticks, so the agent "
+                  "was scored against a slower world than the benchmark's")
     profile = read_json(run_dir / "profile.json")
     print(format_table(profile))
     write_plots(run_dir, profile)

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.channels import attach_readers, attach_writers, claim_writers, release_writers
+from pipeline.errors import UserError
 from pipeline.graph import Graph
 from pipeline.impl import resolve_impl, validate_params
 from pipeline.internal import (
@@ -54,6 +55,7 @@ class Host:
         self.error = ""
         self.ring_cursors: dict[str, int] = {}
         self.ctx: StageContext | None = None
+        self.user_error = False
 
     def report(self, state: str | None = None, runner: StageRunner | None = None) -> None:
         if state is not None:
@@ -67,7 +69,7 @@ class Host:
             "publish_timeouts": st.publish_timeouts if st else 0, "torn_inputs": st.torn_inputs if st else 0,
             "missed_ticks": r.missed_ticks if r else 0, "drops": r.reader_drops() if r else 0,
             "first_out_ns": st.first_out_ns if st else 0, "last_out_ns": st.last_out_ns if st else 0,
-            "ring_cursors": self.ring_cursors,
+            "ring_cursors": self.ring_cursors, "user_error": self.user_error,
         })
 
     def command(self) -> str | None:
@@ -166,6 +168,12 @@ def host_stage(spec: dict[str, Any], signalled: Callable[[], bool]) -> int:
     host = Host(spec, signalled)
     try:
         return host.serve()
+    except UserError as exc:  # bad input (an episode file, a scene): one line, no traceback, no restart
+        print(f"error: {exc}", file=sys.stderr)
+        host.error = str(exc)[:ERROR_MAX]
+        host.user_error = True
+        host.report("failed")
+        return 1
     except Exception as exc:
         traceback.print_exc()
         host.error = f"{type(exc).__name__}: {exc}"[:ERROR_MAX]

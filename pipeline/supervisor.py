@@ -100,6 +100,7 @@ class Supervisor:
         self.run_dir = run_dir
         self.run_id = run_id_for(run_dir)
         self.run_args = run_args or {}
+        self.user_error: str | None = None
         self.stages = {n: StageState(n, d, d.impl) for n, d in graph.stages.items()}
         self.channels: dict[str, Channel] = {}
         self.server: ControlServer | None = None
@@ -241,6 +242,11 @@ class Supervisor:
             return
         status = self._retire(st, inst)
         st.current = None
+        if status.get("user_error"):  # the stage refused its input: no restart can fix that
+            st.ended = f"failed ({status.get('error')})"
+            self.user_error = self.user_error or status.get("error")
+            self.stop_reason = f"stage {st.name}: {status.get('error')}"
+            return
         if status.get("state") == "finished":
             st.ended = f"finished ({status.get('error')})"
             self.stop_reason = f"stage {st.name} finished: {status.get('error')}"
@@ -439,7 +445,7 @@ class Supervisor:
             pct = profile["stages"][sim_stage]["missed_ticks_pct"]
             metrics["sim_missed_ticks_pct"] = None if pct is None else round(pct / 100, 5)
         summary = {**metrics, "graph": self.graph_file, "mode": self.graph.clock, "duration_s": round(wall_s, 3),
-                   "stop_reason": self.stop_reason,
+                   "stop_reason": self.stop_reason, "user_error": self.user_error,
                    "supervisor_cpu_pct": round(100 * cpu_s / wall_s, 3) if wall_s > 0 else None,
                    "stages": {n: {"impl": st.impl, "restarts": st.restarts, "ended": st.ended}
                               for n, st in self.stages.items()}}

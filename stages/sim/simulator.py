@@ -40,8 +40,8 @@ class Simulator:
         self.renderer = Renderer(scene, camera, threads)
         self.episode: Episode | None = None
 
-    def reset(self, episode: Episode) -> Pose:
-        """Start `episode`; a start inside an obstacle or a goal absent from the scene is an error."""
+    def check(self, episode: Episode) -> list[tuple[float, float]]:
+        """The goal view points; a start inside an obstacle or a goal absent from the scene is an error."""
         x, _, z = episode.start_position
         if not self.grid.navigable(x, z):
             raise UserError(f"episode {episode.episode_id}: start position ({x:.2f}, {z:.2f}) is inside an "
@@ -50,6 +50,12 @@ class Simulator:
         if not targets or not self.scene.objects_of(episode.object_category):
             raise UserError(f"episode {episode.episode_id}: goal category {episode.object_category!r} is absent "
                             f"from scene {episode.scene_id}")
+        return targets
+
+    def reset(self, episode: Episode) -> Pose:
+        """Start `episode` (see `check` for what is refused)."""
+        targets = self.check(episode)
+        x, _, z = episode.start_position
         self.episode = episode
         self.goal_field = self.grid.distance_field(targets)
         self.pose = Pose(x, z, episode.start_yaw, 0.0)

@@ -92,6 +92,7 @@ class SimStage(Stage):
                 scene = cached_scene(e.scene_id)
                 self.sims[e.scene_id] = Simulator(scene, navgrid_of(scene), self.camera, self.limits,
                                                   threads=ctx.threads)
+            self.sims[e.scene_id].check(e)  # refuse a bad episode now, not halfway through the run
         self._next_episode()
 
     def _next_episode(self) -> None:

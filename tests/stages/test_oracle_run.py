@@ -38,3 +38,24 @@ def test_oracle_episode_under_the_supervisor(tmp_path: Path, episode_file: str, 
     lines = (p.run_dir / "episodes.jsonl").read_text().splitlines()
     assert len(lines) == 1 and json.loads(lines[0])["success"] is True
     assert "SCT turn-aware" in p.output
+
+
+def test_bad_episode_input_is_one_line_and_nonzero(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    from stages.sim.episodes import Episode, Goal, ViewPoint, yaw_quaternion
+
+    goal = Goal([1.0, 0.0, 1.0], 1, "x", "tv", view_points=[ViewPoint([1.0, 0.0, 1.2], yaw_quaternion(0))])
+    bad_scene = write_split(tmp_path / "a", "val", [Episode("0", "hm3d/val/nope.basis.glb", [1.0, 0.0, 1.0],
+                                                            yaw_quaternion(0), "tv", 2.0, 2.0, [goal])], ["tv"])
+    truncated = tmp_path / "b.json.gz"
+    truncated.write_bytes(bad_scene.read_bytes()[:20])
+    for path, needle in ((bad_scene, "unknown scene 'hm3d/val/nope.basis.glb'"), (truncated, "corrupt or truncated")):
+        run_dir = tmp_path / f"run-{path.stem}"
+        out = subprocess.run([sys.executable, "-m", "pipeline", "run", "profiles/oracle.yaml", "--episodes", str(path),
+                              "--out", str(run_dir)], capture_output=True, text=True, timeout=120,
+                             cwd=Path(__file__).parents[2])
+        assert out.returncode == 2, out.stdout + out.stderr
+        assert out.stderr.count("\n") == 1 and needle in out.stderr and "Traceback" not in out.stderr, out.stderr
+        assert processes_mentioning(str(run_dir)) == []
