@@ -19,14 +19,14 @@ class OracleStage(Stage):
     def setup(self, ctx: StageContext) -> None:
         super().setup(ctx)
         self.controller: OracleController | None = None
-        self.episode: str | None = None
+        self.episode: int | None = None
 
     def step(self, inputs: Inputs) -> Outputs | None:
         state, path = inputs.get("state"), inputs.get("oracle_path")
         if state is None or path is None or state.meta.get("done"):
             return None
-        ep = state.meta["episode"]
-        if path.meta.get("episode") != ep:
+        ep = state.meta["index"]  # the run's episode index: unique even if two episode ids repeat
+        if path.meta.get("index") != ep:
             return None  # the path of this episode has not arrived yet
         if ep != self.episode:
             pts = [tuple(p) for p in np.asarray(path.arrays["path"])[: path.meta["n"]]]
@@ -34,7 +34,7 @@ class OracleStage(Stage):
             self.episode = ep
         x, z, yaw, pitch = (float(v) for v in state.arrays["pose"])
         cmd = self.controller.command(Pose(x, z, yaw, pitch))
-        meta = {"step": state.meta["step"], "episode": ep}
+        meta = {"step": state.meta["step"], "index": ep}
         if cmd is None:
             return {"cmd": Out({"cmd": np.zeros(3)}, {**meta, "action": "STOP"})}
         return {"cmd": Out({"cmd": np.array([cmd.v, cmd.w, cmd.pitch_rate])}, meta)}

@@ -133,17 +133,21 @@ def _parse(path: Path, doc: Any) -> list[Episode]:
     if not isinstance(doc, dict) or not isinstance(doc.get("episodes"), list):
         raise UserError(f"{path}: not an ObjectNav episode file (no 'episodes' list)")
     goals_by_cat = doc.get("goals_by_category", {})
+    if not isinstance(goals_by_cat, dict):
+        raise UserError(f"{path}: goals_by_category must be a mapping")
     out = []
     for i, e in enumerate(doc["episodes"]):
         try:
+            if len(e["start_position"]) != 3 or len(e["start_rotation"]) != 4:
+                raise ValueError("'start_position' needs 3 numbers and 'start_rotation' 4")
             key = goals_key(e["scene_id"], e["object_category"])
             goals = [Goal(g["position"], int(g["object_id"]), str(g.get("object_name", "")),
                           g.get("object_category", e["object_category"]), g.get("room_id"), g.get("room_name"),
                           [ViewPoint(v["agent_state"]["position"], v["agent_state"]["rotation"], v.get("iou", 1.0))
                            for v in g.get("view_points", [])])
                      for g in goals_by_cat.get(key, [])]
-            out.append(Episode(str(e["episode_id"]), e["scene_id"], list(e["start_position"]),
-                               list(e["start_rotation"]), e["object_category"],
+            out.append(Episode(str(e["episode_id"]), e["scene_id"], [float(v) for v in e["start_position"]],
+                               [float(v) for v in e["start_rotation"]], e["object_category"],
                                float(e["info"]["geodesic_distance"]),
                                float(e["info"].get("euclidean_distance", 0.0)), goals))
         except (KeyError, TypeError, ValueError) as exc:

@@ -116,6 +116,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.scenes < 1 or args.episodes_per_scene < 1:
             raise UserError("--scenes and --episodes-per-scene must be at least 1")
         eps = generate(args.seed, args.scenes, args.episodes_per_scene)
+        if not eps:
+            raise UserError(f"seed {args.seed}: no episode could be made (no target object with a reachable "
+                            "view point)")
         path = write_split(args.out, args.split, eps, list(TARGETS))
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)

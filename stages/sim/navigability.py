@@ -51,8 +51,7 @@ def erode(free: np.ndarray, radius: float, resolution: float) -> np.ndarray:
     """Cells at least `radius` from every non-free cell (the robot's centre may go there)."""
     if not free.any():
         return free
-    if free.all():
-        return free.copy()
-    phi = np.where(free, 1.0, -1.0)
-    dist = skfmm.distance(phi, dx=resolution)  # signed distance to the free / blocked boundary
-    return free & (dist + resolution / 2 >= radius)
+    padded = np.pad(free, 1, constant_values=False)  # beyond the grid is not free either
+    phi = np.where(padded, 1.0, -1.0)
+    dist = skfmm.distance(phi, dx=resolution)[1:-1, 1:-1]  # from each cell centre to the blocked cells' edge
+    return free & (dist >= radius)

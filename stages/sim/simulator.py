@@ -14,12 +14,13 @@ import numpy as np
 
 from pipeline.errors import UserError
 from stages.sim.actions import Action, Primitive
+from stages.sim.assets.catalogue import categorise
 from stages.sim.episodes import Episode
 from stages.sim.kinematics import DT, IDLE, Command, Pose, step
 from stages.sim.metrics import EpisodeMetrics, score_episode, t_star_turn_aware
 from stages.sim.navgrid import NavGrid
 from stages.sim.render import CameraConfig, Frame, Renderer
-from stages.sim.scene import Scene
+from stages.sim.scene import CATEGORY_ID, Scene
 
 EPISODE_LIMIT_S = 500.0
 
@@ -47,9 +48,14 @@ class Simulator:
             raise UserError(f"episode {episode.episode_id}: start position ({x:.2f}, {z:.2f}) is inside an "
                             f"obstacle of scene {episode.scene_id}")
         targets = [(v.position[0], v.position[2]) for g in episode.goals for v in g.view_points]
-        if not targets or not self.scene.objects_of(episode.object_category):
-            raise UserError(f"episode {episode.episode_id}: goal category {episode.object_category!r} is absent "
+        cat = episode.object_category
+        ours = cat if cat in CATEGORY_ID else categorise(cat)  # HM3D's "sofa" is our couch
+        if not targets or ours is None or not self.scene.objects_of(ours):
+            raise UserError(f"episode {episode.episode_id}: goal category {cat!r} is absent "
                             f"from scene {episode.scene_id}")
+        if not np.isfinite(self.grid.distance_at(self.grid.distance_field(targets), x, z)):
+            raise UserError(f"episode {episode.episode_id}: no goal of {cat!r} is reachable from its start in "
+                            f"scene {episode.scene_id}")
         return targets
 
     def reset(self, episode: Episode) -> Pose:

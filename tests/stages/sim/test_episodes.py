@@ -39,7 +39,7 @@ def test_corrupt_and_truncated_files(tmp_path: Path) -> None:
         read_episodes(split)
     with gzip.open(content, "wt") as f:
         f.write('{"episodes": [{"episode_id": 1}]}')
-    with pytest.raises(UserError, match=r"episodes\[0\]: missing or malformed field 'scene_id'"):
+    with pytest.raises(UserError, match=r"episodes\[0\]: missing or malformed field 'start_position'"):
         read_episodes(split)
     with pytest.raises(UserError, match="no such episode file"):
         read_episodes(tmp_path / "nope.json.gz")
