@@ -72,6 +72,7 @@ class Simulator:
         self.path_m = 0.0
         self.collisions = 0
         self.steps = 0
+        self.idle_s = self.drive_s = self.turn_s = 0.0
         self.called_stop = False
         return self.pose
 
@@ -83,6 +84,12 @@ class Simulator:
         """One fixed step with `cmd`; True if the motion was blocked (a collision)."""
         self.pose, collided, moved = step(self.pose, cmd, self.grid, DT)
         self.sim_time += DT
+        if cmd.v > 0:
+            self.drive_s += DT
+        elif cmd.w or cmd.pitch_rate:
+            self.turn_s += DT
+        else:
+            self.idle_s += DT
         self.path_m += moved
         self.collisions += int(collided)
         self.steps += 1
@@ -119,4 +126,5 @@ class Simulator:
                              called_stop=self.called_stop, dtg_m=dtg if np.isfinite(dtg) else 1e9,
                              success_distance=self.limits.success_distance, d0=self.d0, path_m=self.path_m,
                              completion_s=completion_s, collisions=self.collisions,
-                             t_star_turn_aware_s=self.t_star_turn)
+                             t_star_turn_aware_s=self.t_star_turn, idle_s=round(self.idle_s, 3),
+                             drive_s=round(self.drive_s, 3), turn_s=round(self.turn_s, 3))

@@ -49,7 +49,10 @@ def test_oracle_solves_every_episode(episodes) -> None:
         sim.reset(e)
         assert sim.d0 == pytest.approx(e.geodesic_distance, abs=1e-3)
         run_oracle(sim)
-        results.append(sim.score(sim.sim_time))
+        m = sim.score(sim.sim_time)
+        assert m.idle_s + m.drive_s + m.turn_s == pytest.approx(sim.sim_time, abs=0.01)
+        assert m.drive_s > 0 and m.drive_s >= m.path_m / sim.limits.v_max - 0.05  # never faster than 0.25 m/s
+        results.append(m)
     agg = aggregate(results)
     assert agg["success_rate"] == 1.0
     assert agg["spl"] >= 0.95 and agg["sct_turn_aware"] >= 0.9, agg
