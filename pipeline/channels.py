@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import contextlib
+import os
 import time
 
+from pipeline.errors import UserError
 from pipeline.graph import ChannelDecl, Graph
-from shm import Ring, Slot, WriterConflict
+from shm import Ring, Slot, TransportError, WriterConflict
+from shm.layout import CellLayout
+from shm.segment import OFF_CELLS
+from shm.sweep import SHM_DIR
 
 Channel = Slot | Ring
 
@@ -18,12 +23,33 @@ def create_channel(run: str, name: str, decl: ChannelDecl) -> Channel:
     return Ring.create(run, name, spec, depth=decl.depth, policy=decl.policy, max_readers=decl.max_readers)
 
 
+def segment_bytes(decl: ChannelDecl) -> int:
+    cells = decl.cells if decl.kind == "slot" else decl.depth
+    return OFF_CELLS + cells * CellLayout.of(decl.message_spec()).size
+
+
 def create_graph_channels(run: str, graph: Graph) -> dict[str, Channel]:
-    """Create every channel of the graph; on failure, unlink the ones already made."""
+    """Create every channel of the graph; on failure, unlink the ones already made.
+
+    Refuses up front a graph whose channels do not fit in /dev/shm: tmpfs is sparse, so an
+    oversized segment would otherwise fail later as a SIGBUS in whichever stage touched it first.
+    """
+    need = sum(segment_bytes(d) for d in graph.channels.values())
+    try:
+        st = os.statvfs(SHM_DIR)
+        free = st.f_bavail * st.f_frsize
+    except OSError:
+        free = None
+    if free is not None and need > free:
+        raise UserError(f"the graph's channels need {need / 2**20:.0f} MiB of shared memory, {SHM_DIR} has "
+                        f"{free / 2**20:.0f} MiB free")
     made: dict[str, Channel] = {}
     try:
         for name, decl in graph.channels.items():
-            made[name] = create_channel(run, name, decl)
+            try:
+                made[name] = create_channel(run, name, decl)
+            except TransportError as exc:
+                raise UserError(f"channels.{name}: {exc}") from None
     except BaseException:
         close_and_unlink(made.values())
         raise
