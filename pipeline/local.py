@@ -9,7 +9,6 @@ from __future__ import annotations
 import logging
 import os
 import threading
-import time
 from types import TracebackType
 
 import numpy as np
@@ -107,13 +106,3 @@ class LocalPipeline:
 
     def __exit__(self, t: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None) -> None:
         self.close()
-
-
-def wait_until(predicate: object, timeout: float, poll: float = 0.01) -> bool:
-    """Poll `predicate()` until true or `timeout` s pass (test helper for the threaded mode)."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():  # type: ignore[operator]
-            return True
-        time.sleep(poll)
-    return False

@@ -164,12 +164,6 @@ class Segment:
     def writer_alive(self) -> bool:
         return identity_alive(load_acquire(self.mm, OFF_WRITER))
 
-    def writer_pid(self) -> int:
-        return identity_pid(load_acquire(self.mm, OFF_WRITER))
-
-    def creator_alive(self) -> bool:
-        return identity_alive(self.creator)
-
     # ---- published sequence ------------------------------------------------------------------
     def published(self) -> int:
         return load_acquire(self.mm, OFF_PUBLISHED)
