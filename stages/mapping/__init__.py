@@ -1,0 +1,1 @@
+"""Mapping: from depth frames to world points, maps and frontiers (plain functions; adapters beside)."""
