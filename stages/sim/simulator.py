@@ -1,8 +1,8 @@
 """The simulator proper, without the runtime: an episode's world state, stepping, rendering, scoring.
 
-`apply(cmd)` integrates one 1/30 s step with a velocity command (the `real` benchmark calls it on
-every wall-clock tick); `execute(action)` runs a discrete action's primitive to its end (the
-`sync` benchmark: the world waits). Both account path length, collisions and sim time.
+`apply(cmd)` integrates one 1/30 s step with a velocity command and accounts path length,
+collisions, sim time and idle / drive / turn time. The sim stage calls it once per due step, with
+either the agent's velocity command or the next command of a held discrete-action primitive.
 """
 
 from __future__ import annotations
@@ -13,10 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.errors import UserError
-from stages.sim.actions import Action, Primitive
 from stages.sim.assets.catalogue import categorise
 from stages.sim.episodes import Episode
-from stages.sim.kinematics import DT, IDLE, Command, Pose, step
+from stages.sim.kinematics import DT, Command, Pose, step
 from stages.sim.metrics import EpisodeMetrics, score_episode, t_star_turn_aware
 from stages.sim.navgrid import NavGrid
 from stages.sim.render import CameraConfig, Frame, Renderer
@@ -93,24 +92,10 @@ class Simulator:
         self.path_m += moved
         self.collisions += int(collided)
         self.steps += 1
-        self._last_moved = moved
         return collided
 
     def stop(self) -> None:
         self.called_stop = True
-
-    def execute(self, action: Action) -> None:
-        """Run a discrete action to completion (sync mode)."""
-        if action is Action.STOP:
-            self.stop()
-            return
-        prim = Primitive(action, self.pose)
-        moved = 0.0
-        while not self.done and (cmd := prim.command(self.pose, moved)) is not None:
-            self.apply(cmd)
-            moved = self._last_moved
-        if action is Action.IDLE:
-            self.apply(IDLE)
 
     def dtg(self) -> float:
         return self.grid.distance_at(self.goal_field, self.pose.x, self.pose.z)
