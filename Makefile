@@ -7,6 +7,7 @@ EXT := shm/_atomic$(shell $(PYTHON) -c "import sysconfig; print(sysconfig.get_co
 CACHE ?= $(or $(RTNAV_CACHE),$(HOME)/.cache/rtnav)
 export RTNAV_CACHE := $(CACHE)
 CATALOGUE := $(CACHE)/sweethome3d-furniture/catalogue.json
+DETECTOR := $(CACHE)/human/centernet.json
 VAL_MINI := data/objectnav/val_mini/val_mini.json.gz
 VAL := data/objectnav/val/val.json.gz
 
@@ -28,6 +29,9 @@ $(EXT): shm/_atomic.c setup.py $(INSTALLED)
 $(CATALOGUE): | $(INSTALLED)
 	$(PY) -m stages.sim.assets.fetch
 
+$(DETECTOR): | $(INSTALLED)
+	$(PY) -m stages.detect.assets
+
 $(VAL_MINI): $(CATALOGUE) $(EXT)
 	$(PY) -m stages.sim.generate --seed 1 --scenes 3 --episodes-per-scene 10 --split val_mini --out data/objectnav
 
@@ -35,7 +39,7 @@ $(VAL): $(CATALOGUE) $(EXT)
 	$(PY) -m stages.sim.generate --seed 2 --scenes 30 --episodes-per-scene 10 --split val --out data/objectnav
 
 build: $(INSTALLED) $(EXT)
-assets: $(CATALOGUE)
+assets: $(CATALOGUE) $(DETECTOR)
 data: $(VAL_MINI) $(VAL)
 
 run: build assets data
