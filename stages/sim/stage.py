@@ -65,6 +65,11 @@ class SimStage(Stage):
         obs = {a.name: a for a in writes["obs"].arrays}
         p = params
         want = {"rgb": ("|u1", (p.height, p.width, 3)), "depth": ("<f4", (p.height, p.width))}
+        for name in ("instance", "category"):  # optional: the answer key, for the `semantic` stand-in
+            if name in obs:
+                want[name] = ("<i4", (p.height, p.width))
+        if ("instance" in obs) != ("category" in obs):
+            raise ValueError("channel 'obs' must hold both instance and category masks, or neither")
         for name, (dtype, shape) in want.items():
             if name not in obs or (obs[name].dtype, obs[name].shape) != (dtype, shape):
                 raise ValueError(f"channel 'obs' must hold {name}: {dtype}{list(shape)} for a {p.width}x{p.height} "
@@ -85,6 +90,7 @@ class SimStage(Stage):
         self.camera = CameraConfig(p.width, p.height, p.hfov_deg, p.camera_height, p.min_depth, p.max_depth)
         self.limits = RobotLimits(success_distance=p.success_distance)
         self.sync = ctx.clock == "sync"
+        self.masks = any(a.name == "instance" for a in ctx.writes["obs"].arrays)
         if ctx.rate_hz != 30:
             raise UserError(f"stage {ctx.name}: rate_hz must be 30 (the world steps at 1/30 s), got {ctx.rate_hz}")
         self.render_every = max(1, round(30.0 / p.camera_hz))
@@ -235,7 +241,10 @@ class SimStage(Stage):
             self.publish_path = False
         out["state"] = Out({"pose": pose}, meta, sim_time=s.sim_time, frame_id=self.step_id)
         if render:
-            frame = s.render(masks=False)
-            out["obs"] = Out({"rgb": frame.rgb, "depth": frame.depth, "pose": pose}, meta, sim_time=s.sim_time,
-                             frame_id=self.step_id)
+            masks = self.masks
+            frame = s.render(masks=masks)
+            arrays = {"rgb": frame.rgb, "depth": frame.depth, "pose": pose}
+            if masks:
+                arrays |= {"instance": frame.instance, "category": frame.category}
+            out["obs"] = Out(arrays, meta, sim_time=s.sim_time, frame_id=self.step_id)
         return out

@@ -1,0 +1,54 @@
+"""Box-prompted object masks from depth: a STAND-IN for MobileSAM, whose weights no registry here
+carries. Given a box, the object is taken to be the depth layer at the box's centre: the pixels
+inside the box whose depth lies within a tolerance of the centre region's median depth, kept as
+the connected region that overlaps the centre. Scored against the simulator's instance masks by
+IoU in `python -m bench.perception`.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def box_mask(depth: np.ndarray, box: np.ndarray | tuple[float, float, float, float], tolerance_m: float = 0.3,
+             relative: float = 0.1, centre_frac: float = 0.4, max_depth: float | None = None) -> np.ndarray:
+    """Bool (H, W) mask of the object in `box` (x1, y1, x2, y2 pixels; x2/y2 exclusive).
+
+    The depth band is median +- (tolerance_m + relative * median) of the central `centre_frac` of
+    the box, so the band widens with range as depth noise and object size in depth do. Pixels at
+    `max_depth` (no return) are never the object.
+    """
+    h, w = depth.shape
+    x1, y1, x2, y2 = (round(float(v)) for v in box)
+    x1, y1, x2, y2 = max(0, x1), max(0, y1), min(w, x2), min(h, y2)
+    mask = np.zeros((h, w), bool)
+    if x2 <= x1 or y2 <= y1:
+        return mask
+    crop = depth[y1:y2, x1:x2]
+    valid = np.isfinite(crop) & (crop > 0)
+    if max_depth is not None:
+        valid &= crop < max_depth - 1e-3
+    ch, cw = crop.shape
+    my, mx = int(ch * (1 - centre_frac) / 2), int(cw * (1 - centre_frac) / 2)
+    centre = np.zeros_like(valid)
+    centre[my:ch - my or ch, mx:cw - mx or cw] = True
+    ref = crop[centre & valid]
+    if ref.size == 0:
+        return mask
+    d = float(np.median(ref))
+    band = valid & (np.abs(crop - d) <= tolerance_m + relative * d)
+    n, comp = cv2.connectedComponents(band.astype(np.uint8), connectivity=4)
+    if n <= 1:
+        return mask
+    counts = np.bincount(comp[centre & band], minlength=n)
+    counts[0] = 0
+    if counts.max() == 0:
+        return mask
+    mask[y1:y2, x1:x2] = comp == int(counts.argmax())
+    return mask
+
+
+def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
+    union = np.count_nonzero(a | b)
+    return float(np.count_nonzero(a & b) / union) if union else 0.0
