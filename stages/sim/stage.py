@@ -246,5 +246,8 @@ class SimStage(Stage):
             arrays = {"rgb": frame.rgb, "depth": frame.depth, "pose": pose}
             if masks:
                 arrays |= {"instance": frame.instance, "category": frame.category}
-            out["obs"] = Out(arrays, meta, sim_time=s.sim_time, frame_id=self.step_id)
+            cam = self.camera  # what a perception stage needs to back-project this frame
+            camera = {"hfov_deg": cam.hfov_deg, "height": cam.camera_height, "min_depth": cam.min_depth,
+                      "max_depth": cam.max_depth}
+            out["obs"] = Out(arrays, {**meta, "camera": camera}, sim_time=s.sim_time, frame_id=self.step_id)
         return out
