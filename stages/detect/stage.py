@@ -84,6 +84,9 @@ class DetectStage(Stage):
         self.p: DetectParams = ctx.params
         self.capacity = detections_spec_check(ctx.writes["detections"])
         self.detector = make_detector(self.p, ctx.threads)
+        obs = {a.name: a.shape for a in ctx.reads["obs"].arrays}
+        if self.detector.name == "centernet":  # the first run of a graph costs seconds: not on the clock
+            self.detector.detect(FrameInput(np.zeros(obs["rgb"], np.uint8)))
         self.episode: int | None = None
         self.target_labels: tuple[str, ...] = ()
         self.frames = 0

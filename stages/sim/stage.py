@@ -248,6 +248,6 @@ class SimStage(Stage):
                 arrays |= {"instance": frame.instance, "category": frame.category}
             cam = self.camera  # what a perception stage needs to back-project this frame
             camera = {"hfov_deg": cam.hfov_deg, "height": cam.camera_height, "min_depth": cam.min_depth,
-                      "max_depth": cam.max_depth}
+                      "max_depth": cam.max_depth, "floor_y": float(s.scene.floor_y)}
             out["obs"] = Out(arrays, {**meta, "camera": camera}, sim_time=s.sim_time, frame_id=self.step_id)
         return out

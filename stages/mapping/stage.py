@@ -1,0 +1,116 @@
+"""The mapper stage: folds every `obs` frame into the obstacle map and explored area, extracts
+frontiers, and folds each new `detections` message into the object graph.
+
+Writes `map` (obstacles, explored, navigable), `frontiers` (waypoints, padded, count in meta) and
+`objects` (the object graph as msgpack meta). A new episode (obs meta `index`) starts empty maps.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext
+from shm import Message, MessageSpec
+from stages.mapping.frontiers import extract_frontiers
+from stages.mapping.object_graph import ObjectGraph
+from stages.mapping.obstacle_map import MapConfig, ObstacleMap
+from stages.mapping.projection import back_project
+
+
+class MapperParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    px_per_m: float = Field(default=20.0, gt=0)
+    max_points: int = Field(default=3000, ge=100)  # per detection mask, subsampled for the graph
+
+
+def _arrays(spec: MessageSpec) -> dict[str, tuple[str, tuple[int, ...]]]:
+    return {a.name: (a.dtype, a.shape) for a in spec.arrays}
+
+
+class MapperStage(Stage):
+    Params = MapperParams
+
+    @classmethod
+    def check_channels(cls, reads: dict[str, MessageSpec], writes: dict[str, MessageSpec], params: BaseModel) -> None:
+        if "obs" not in reads or not {"map", "frontiers", "objects"} <= set(writes):
+            raise ValueError("MapperStage reads obs (and detections) and writes map, frontiers, objects")
+        m = _arrays(writes["map"])
+        size = m.get("obstacles", ("", (0,)))[1]
+        if len(size) != 2 or size[0] != size[1] or any(m.get(n) != ("|b1", size) for n in
+                                                       ("obstacles", "explored", "navigable")):
+            raise ValueError("channel 'map' must hold obstacles, explored, navigable: bool[S, S], one size")
+        f = _arrays(writes["frontiers"])
+        if "waypoints" not in f or f["waypoints"][0] != "<f8" or len(f["waypoints"][1]) != 2 \
+                or f["waypoints"][1][1] != 2:
+            raise ValueError("channel 'frontiers' must hold waypoints: float64[F, 2]")
+
+    def setup(self, ctx: StageContext) -> None:
+        super().setup(ctx)
+        cv2.setNumThreads(max(1, ctx.threads))  # OpenCV's own pool fights the other stages otherwise
+        self.p: MapperParams = ctx.params
+        size = _arrays(ctx.writes["map"])["obstacles"][1][0]
+        self.cfg = MapConfig(size_px=size, px_per_m=self.p.px_per_m)
+        self.capacity = _arrays(ctx.writes["frontiers"])["waypoints"][1][0]
+        self.episode: int | None = None
+        self.last_detections = -1
+        self.rng = np.random.default_rng(0)
+
+    def _reset(self, index: int) -> None:
+        self.episode = index
+        self.map = ObstacleMap(self.cfg)
+        self.graph = ObjectGraph()
+        self.last_detections = -1
+
+    def step(self, inputs: Inputs) -> Outputs | None:
+        obs = inputs.get("obs")
+        if obs is None or obs.meta.get("done"):
+            return None
+        if obs.meta["index"] != self.episode:
+            self._reset(obs.meta["index"])
+        cam = obs.meta["camera"]
+        pose = np.asarray(obs.arrays["pose"], np.float64)
+        self.map.update(np.asarray(obs.arrays["depth"]), pose, cam["hfov_deg"], cam["height"], cam["min_depth"],
+                        cam["max_depth"], cam.get("floor_y", 0.0))
+        dets = inputs.get("detections")
+        if isinstance(dets, Message) and dets.frame_id != self.last_detections \
+                and dets.meta.get("index") == self.episode:
+            self.last_detections = dets.frame_id
+            self.fold_detections(dets)
+        fronts = extract_frontiers(self.map.explored, self.map.obstacles, self.cfg, navigable=self.map.navigable,
+                                   bbox=self.map.explored_bbox)
+        fronts.sort(key=lambda f: -f.length_px)
+        wp = np.zeros((self.capacity, 2))
+        lengths = []
+        for i, f in enumerate(fronts[: self.capacity]):
+            wp[i] = f.waypoint_xz if f.waypoint_xz is not None else self.cfg.px_to_world(*f.waypoint_px)
+            lengths.append(round(f.length_px / self.cfg.px_per_m, 2))
+        meta = {"index": self.episode, "episode": obs.meta["episode"]}
+        return {
+            "map": Out({"obstacles": self.map.obstacles, "explored": self.map.explored,
+                        "navigable": self.map.navigable}, meta),
+            "frontiers": Out({"waypoints": wp}, {**meta, "n": len(lengths), "lengths_m": lengths,
+                                                 "total": len(fronts)}),
+            "objects": Out({}, {**meta, "objects": self.graph.to_message(agent_xz=(pose[0], pose[1]))}),
+        }
+
+    def fold_detections(self, dets: Message) -> None:
+        """Back-project each detection's mask with the depth and pose it was detected on."""
+        cam = dets.meta["camera"]
+        depth = np.asarray(dets.arrays["depth"])
+        pose = np.asarray(dets.arrays["pose"], np.float64)
+        h, w = depth.shape
+        floor_y = cam.get("floor_y", 0.0)
+        for i, label in enumerate(dets.meta["labels"]):
+            mask = np.asarray(dets.arrays["masks"][i])
+            if not mask.any():
+                continue
+            x1, y1, x2, y2 = (float(v) for v in dets.arrays["boxes"][i])
+            pts = back_project(depth, cam["hfov_deg"], (pose[0], floor_y + cam["height"], pose[1]), pose[2], pose[3],
+                               mask=mask, min_depth=cam["min_depth"], max_depth=cam["max_depth"])
+            if len(pts) > self.p.max_points:
+                pts = pts[self.rng.choice(len(pts), self.p.max_points, replace=False)]
+            edge = x1 <= 1 or y1 <= 1 or x2 >= w - 1 or y2 >= h - 1  # VLFM: cut off by the frame
+            self.graph.add_detection(label, float(dets.arrays["scores"][i]), pts, dets.frame_id, pose,
+                                     provisional=edge, camera_y=floor_y + cam["height"], floor_y=floor_y)

@@ -1,0 +1,76 @@
+"""The mapper stage on its own: frames and detections in, map, frontiers and object graph out."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from pipeline.stage import StageContext
+from shm import ArraySpec, Message, MessageSpec
+from shm.layout import CellLayout
+from stages.mapping.stage import MapperParams, MapperStage
+
+H, W, K, S = 60, 80, 2, 400
+CAMERA = {"hfov_deg": 79.0, "height": 0.88, "min_depth": 0.5, "max_depth": 5.0, "floor_y": 0.0}
+OBS = MessageSpec((ArraySpec("depth", "float32", (H, W)), ArraySpec("pose", "float64", (4,))), meta_max=512)
+DETS = MessageSpec((ArraySpec("boxes", "float32", (K, 4)), ArraySpec("scores", "float32", (K,)),
+                    ArraySpec("masks", "bool", (K, H, W)), ArraySpec("depth", "float32", (H, W)),
+                    ArraySpec("pose", "float64", (4,))), meta_max=2048)
+WRITES = {"map": MessageSpec(tuple(ArraySpec(n, "bool", (S, S)) for n in ("obstacles", "explored", "navigable"))),
+          "frontiers": MessageSpec((ArraySpec("waypoints", "float64", (8, 2)),)),
+          "objects": MessageSpec((), meta_max=8192)}
+
+
+def wall_depth() -> np.ndarray:
+    return np.full((H, W), 3.0, np.float32)  # a wall 3 m ahead fills the view
+
+
+def obs(pose: tuple[float, float, float, float], frame: int, index: int = 0) -> Message:
+    meta = {"index": index, "episode": str(index), "done": False, "camera": CAMERA}
+    return Message(frame, 0, 0.0, frame, meta, {"depth": wall_depth(), "pose": np.array(pose)})
+
+
+def detections(pose: tuple[float, float, float, float], frame: int) -> Message:
+    masks = np.zeros((K, H, W), bool)
+    masks[0, 20:40, 30:50] = True
+    boxes = np.zeros((K, 4), np.float32)
+    boxes[0] = [30, 20, 50, 40]
+    arrays = {"boxes": boxes, "scores": np.array([0.8, 0.0], np.float32), "masks": masks, "depth": wall_depth(),
+              "pose": np.array(pose)}
+    meta = {"n": 1, "labels": ["tv"], "index": 0, "episode": "0", "camera": CAMERA}
+    return Message(frame, 0, 0.0, frame, meta, arrays)
+
+
+def mapper() -> MapperStage:
+    reads = {"obs": OBS, "detections": DETS}
+    MapperStage.check_channels(reads, WRITES, MapperParams())
+    s = MapperStage()
+    s.setup(StageContext("mapper", "r", MapperParams(), "real", None, 50.0, reads, WRITES, 1,
+                         logging.getLogger("mapper")))
+    return s
+
+
+def test_maps_frontiers_and_a_confirmed_object_after_three_views() -> None:
+    s = mapper()
+    poses = [(0.0, 0.0, 0.0, 0.0), (0.3, 0.0, 0.0, 0.0), (0.6, 0.0, 0.0, 0.0)]
+    for i, pose in enumerate(poses):
+        out = s.step({"obs": obs(pose, i + 1), "detections": detections(pose, i + 1)})
+        for name, o in out.items():
+            CellLayout.of(WRITES[name]).check_arrays(o.arrays, name)
+    assert out["map"].arrays["obstacles"].any() and out["map"].arrays["explored"].any()
+    assert out["frontiers"].meta["n"] >= 1
+    (obj,) = out["objects"].meta["objects"]
+    assert obj["label"] == "tv" and obj["n_views"] == 3 and obj["confirmed"]
+    assert obj["centroid"][2] < -2.5  # 3 m ahead of a camera facing -z
+
+
+def test_the_same_detection_message_is_folded_once_and_a_new_episode_starts_empty() -> None:
+    s = mapper()
+    pose = (0.0, 0.0, 0.0, 0.0)
+    d = detections(pose, 1)
+    s.step({"obs": obs(pose, 1), "detections": d})
+    out = s.step({"obs": obs((0.5, 0.0, 0.0, 0.0), 2), "detections": d})  # stale: same frame id
+    assert out["objects"].meta["objects"][0]["n_views"] == 1
+    out = s.step({"obs": obs(pose, 3, index=1), "detections": d})  # detections of the old episode
+    assert out["objects"].meta["objects"] == [] and out["objects"].meta["index"] == 1
