@@ -108,6 +108,7 @@ class Supervisor:
         self.t0_ns = 0
         self.cpu0 = 0.0
         self.wall0 = 0.0
+        self.startup_s: float | None = None  # until every stage finished setup (the start barrier)
 
     # ---- lifecycle -----------------------------------------------------------------------------
     def run(self, duration: float | None) -> dict[str, Any]:
@@ -146,8 +147,8 @@ class Supervisor:
                                                "graph": self.graph_file, "clock": self.graph.clock,
                                                "started": time.time()})
         self.t0_ns = time.monotonic_ns()
-        for st in self.stages.values():
-            st.current = self._spawn(st, st.impl, "run")
+        for st in self.stages.values():  # each waits after setup until all are set up
+            st.current = self._spawn(st, st.impl, "start")
         self.wall0 = time.monotonic()
         self.cpu0 = self._cpu_s()
 
@@ -211,6 +212,21 @@ class Supervisor:
                     self._drain(st, inst)
             self._watch(st, now)
             self._advance_swap(st, now)
+        if self.startup_s is None:
+            self._release_start(now)
+
+    def _release_start(self, now: float) -> None:
+        """The start barrier: no stage runs until every stage has finished setup (or ended), so a
+        stage with a slow setup (a model load) does not miss the start of the first episode."""
+        for st in self.stages.values():
+            if st.ended is not None:
+                continue
+            if st.current is None or st.current.last_status().get("state") not in ("ready", "running"):
+                return
+        for st in self.stages.values():
+            if st.current is not None:
+                st.current.command("run")
+        self.startup_s = now - self.wall0
 
     def _drain(self, st: StageState, inst: Instance) -> None:
         while (m := inst.trace.read()) is not None:
@@ -445,6 +461,7 @@ class Supervisor:
             pct = profile["stages"][sim_stage]["missed_ticks_pct"]
             metrics["sim_missed_ticks_pct"] = None if pct is None else round(pct / 100, 5)
         summary = {**metrics, "graph": self.graph_file, "mode": self.graph.clock, "duration_s": round(wall_s, 3),
+                   "startup_s": round(self.startup_s, 3) if self.startup_s is not None else None,
                    "stop_reason": self.stop_reason, "user_error": self.user_error,
                    "supervisor_cpu_pct": round(100 * cpu_s / wall_s, 3) if wall_s > 0 else None,
                    "stages": {n: {"impl": st.impl, "restarts": st.restarts, "ended": st.ended}

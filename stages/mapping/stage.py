@@ -2,10 +2,13 @@
 frontiers, and folds each new `detections` message into the object graph.
 
 Writes `map` (obstacles, explored, navigable), `frontiers` (waypoints, padded, count in meta) and
-`objects` (the object graph as msgpack meta). A new episode (obs meta `index`) starts empty maps.
+`objects` (the object graph as msgpack meta). A new episode (obs meta `index`) starts empty maps;
+the finished episode's object graph is appended to the run folder's objects.jsonl.
 """
 
 from __future__ import annotations
+
+import json
 
 import cv2
 import numpy as np
@@ -54,11 +57,13 @@ class MapperStage(Stage):
         self.cfg = MapConfig(size_px=size, px_per_m=self.p.px_per_m)
         self.capacity = _arrays(ctx.writes["frontiers"])["waypoints"][1][0]
         self.episode: int | None = None
+        self.episode_id = ""
         self.last_detections = -1
         self.rng = np.random.default_rng(0)
 
-    def _reset(self, index: int) -> None:
-        self.episode = index
+    def _reset(self, index: int, episode: str) -> None:
+        self._dump()
+        self.episode, self.episode_id = index, episode
         self.map = ObstacleMap(self.cfg)
         self.graph = ObjectGraph()
         self.last_detections = -1
@@ -68,7 +73,7 @@ class MapperStage(Stage):
         if obs is None or obs.meta.get("done"):
             return None
         if obs.meta["index"] != self.episode:
-            self._reset(obs.meta["index"])
+            self._reset(obs.meta["index"], obs.meta["episode"])
         cam = obs.meta["camera"]
         pose = np.asarray(obs.arrays["pose"], np.float64)
         self.map.update(np.asarray(obs.arrays["depth"]), pose, cam["hfov_deg"], cam["height"], cam["min_depth"],
@@ -94,6 +99,17 @@ class MapperStage(Stage):
                                                  "total": len(fronts)}),
             "objects": Out({}, {**meta, "objects": self.graph.to_message(agent_xz=(pose[0], pose[1]))}),
         }
+
+    def _dump(self) -> None:
+        if self.episode is None or self.ctx.run_dir is None:
+            return
+        with open(self.ctx.run_dir / "objects.jsonl", "a") as f:
+            f.write(json.dumps({"index": self.episode, "episode": self.episode_id,
+                                "objects": self.graph.to_message()}) + "\n")
+
+    def teardown(self) -> None:
+        self._dump()
+        self.episode = None
 
     def fold_detections(self, dets: Message) -> None:
         """Back-project each detection's mask with the depth and pose it was detected on."""

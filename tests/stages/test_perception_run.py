@@ -1,0 +1,36 @@
+"""Perception under the real supervisor: CenterNet and the mapper beside the oracle driver."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from stages.sim.episodes import write_split
+from stages.sim.generate import TARGETS, generate
+from tests.pipeline.harness import Pipeline, processes_mentioning
+
+
+@pytest.fixture(scope="module")
+def episode_file(tmp_path_factory: pytest.TempPathFactory) -> str:
+    out = tmp_path_factory.mktemp("episodes")
+    return str(write_split(out, "val_mini", generate(seed=9, scenes=1, per_scene=2), list(TARGETS)))
+
+
+def test_perception_graph_detects_and_maps_while_the_oracle_drives(tmp_path: Path, episode_file: str) -> None:
+    doc = yaml.safe_load((Path(__file__).parents[2] / "profiles" / "perception.yaml").read_text())
+    p = Pipeline(tmp_path, doc, clock="sync", extra=["--episodes", episode_file, "--limit", "1"])
+    try:
+        assert p.wait_exit(timeout=300) == 0, p.output
+    finally:
+        p.kill()
+    assert processes_mentioning(str(p.run_dir)) == []
+    summary = json.loads((p.run_dir / "summary.json").read_text())
+    assert summary["episodes"] == 1 and summary["success_rate"] == 1.0, summary
+    profile = json.loads((p.run_dir / "profile.json").read_text())["stages"]
+    assert profile["detect"]["steps"] > 0 and profile["mapper"]["steps"] > 0, (summary, p.output)
+    assert profile["detect"]["restarts"] == 0 and profile["mapper"]["restarts"] == 0
+    (graph,) = [json.loads(ln) for ln in (p.run_dir / "objects.jsonl").read_text().splitlines()]
+    assert graph["index"] == 0 and isinstance(graph["objects"], list)
