@@ -234,3 +234,17 @@ def test_swap_of_a_ring_reader_neither_repeats_nor_skips(tmp_path: Path, pipelin
     assert p.wait_exit() == 0
     prof = p.profile()["stages"]
     assert prof["camera"]["publish_timeouts"] == 0  # the standby never held the block ring full
+
+
+def test_no_stage_runs_before_every_stage_is_set_up(tmp_path: Path, pipelines: list[Pipeline]) -> None:
+    doc = toy_chain(camera_hz=20, detector_hz=5, work_ms=10)
+    doc["stages"]["relay"]["impl"] = "stages.toy:WarmupPassThrough"
+    doc["stages"]["relay"]["params"] = {"load_s": 2.0}
+    p = Pipeline(tmp_path, doc, duration=4)
+    pipelines.append(p)
+    assert p.wait_exit() == 0, p.output
+    summary = json.loads((p.run_dir / "summary.json").read_text())
+    assert summary["startup_s"] >= 2.0, summary
+    camera = p.profile()["stages"]["camera"]
+    ran_s = summary["duration_s"] - summary["startup_s"]
+    assert camera["steps"] <= 20 * ran_s + 5, (camera["steps"], summary)  # the camera waited for the relay
