@@ -43,7 +43,7 @@ assets: $(CATALOGUE) $(DETECTOR)
 data: $(VAL_MINI) $(VAL)
 
 run: build assets data
-	$(PY) -m pipeline run profiles/oracle.yaml --episodes $(VAL_MINI) --limit 3 --clock real
+	$(PY) -m pipeline run profiles/perception.yaml --episodes $(VAL_MINI) --limit 3 --clock real
 
 test: build assets
 	$(PY) -m ruff check .
@@ -53,6 +53,7 @@ bench: build assets
 	$(PY) -m bench.transport
 	$(PY) -m bench.pipeline
 	$(PY) -m bench.render
+	$(PY) -m bench.perception
 
 clean:
 	rm -rf build $(EXT) .pytest_cache .hypothesis data runs

@@ -29,9 +29,10 @@ from bench.stats import machine, table
 from pipeline.errors import UserError
 from stages.detect.base import Detections, FrameInput
 from stages.detect.centernet import COCO_LABELS, CenterNetDetector
-from stages.detect.masks import box_mask, mask_iou
+from stages.detect.masks import box_mask, floor_pixels, mask_iou
 from stages.detect.vocab import match_labels
 from stages.sim.assets.catalogue import load_catalogue
+from stages.sim.render import CameraConfig
 
 CATEGORIES = ("couch", "bed", "toilet", "tv", "chair", "plant")
 GOAL_NAME = {"couch": "sofa", "bed": "bed", "toilet": "toilet", "tv": "tv_monitor", "chair": "chair",
@@ -105,10 +106,12 @@ def main(argv: list[str] | None = None) -> int:
         results.append({"name": f"precision.{c}", "value": sc.precision, "stretch": st.precision,
                         "detections": sc.true_pos + sc.false_pos, **common})
     ious = []
+    cam = CameraConfig()
     for s in samples:
+        floor = floor_pixels(s.frame.depth, cam.hfov_deg, cam.camera_height, s.pose.pitch)
         for t in s.truth:
             if t.category in CATEGORIES and t.coverage >= 0.02:
-                m = box_mask(s.frame.depth, t.box, max_depth=5.0)
+                m = box_mask(s.frame.depth, t.box, max_depth=cam.max_depth, floor=floor)
                 ious.append(mask_iou(m, s.frame.instance == t.instance))
     results.append({"name": "mask_iou", "value": float(np.mean(ious)), "median": float(np.median(ious)),
                     "objects": len(ious)})
@@ -122,7 +125,8 @@ def main(argv: list[str] | None = None) -> int:
     results.append({"name": "runner_vs_tfjs", "max_abs_err": max_abs_err_vs_reference(det.model)})
     extra = {"renders": len(samples), "render_size": "320x240", "label_map": labels}
     if args.json:
-        print(json.dumps({"bench": "perception", "machine": machine(), "results": results, **extra}, indent=1))
+        clean = [{k: (None if isinstance(v, float) and v != v else v) for k, v in r.items()} for r in results]
+        print(json.dumps({"bench": "perception", "machine": machine(), "results": clean, **extra}, indent=1))
         return 0
     m = machine()
     print(f"perception benchmark: {len(samples)} renders at 320x240; {m['cpus']} CPUs ({m['cpu']})")

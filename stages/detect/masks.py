@@ -1,23 +1,40 @@
 """Box-prompted object masks from depth: a STAND-IN for MobileSAM, whose weights no registry here
 carries. Given a box, the object is taken to be the depth layer at the box's centre: the pixels
 inside the box whose depth lies within a tolerance of the centre region's median depth, kept as
-the connected region that overlaps the centre. Scored against the simulator's instance masks by
-IoU in `python -m bench.perception`.
+the connected region that overlaps the centre. Floor pixels (from depth, camera height and pitch)
+are never the object: an object's base shares its depth with the floor around it. Scored against
+the simulator's instance masks by IoU in `python -m bench.perception`.
 """
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
+from stages.mapping.projection import intrinsics
+
+
+def floor_pixels(depth: np.ndarray, hfov_deg: float, camera_height: float, pitch: float = 0.0,
+                 min_height: float = 0.03) -> np.ndarray:
+    """Bool (H, W): pixels whose surface lies less than `min_height` above the floor."""
+    h, w = depth.shape
+    f, _cx, cy = intrinsics(w, h, hfov_deg)
+    v = (np.arange(h) + 0.5 - cy)[:, None]
+    y_cam, z_cam = -(v / f) * depth, -depth
+    height = camera_height + math.cos(pitch) * y_cam - math.sin(pitch) * z_cam
+    return height < min_height
+
 
 def box_mask(depth: np.ndarray, box: np.ndarray | tuple[float, float, float, float], tolerance_m: float = 0.3,
-             relative: float = 0.1, centre_frac: float = 0.4, max_depth: float | None = None) -> np.ndarray:
+             relative: float = 0.1, centre_frac: float = 0.4, max_depth: float | None = None,
+             floor: np.ndarray | None = None) -> np.ndarray:
     """Bool (H, W) mask of the object in `box` (x1, y1, x2, y2 pixels; x2/y2 exclusive).
 
     The depth band is median +- (tolerance_m + relative * median) of the central `centre_frac` of
     the box, so the band widens with range as depth noise and object size in depth do. Pixels at
-    `max_depth` (no return) are never the object.
+    `max_depth` (no return) and `floor` pixels (see floor_pixels) are never the object.
     """
     h, w = depth.shape
     x1, y1, x2, y2 = (round(float(v)) for v in box)
@@ -29,6 +46,8 @@ def box_mask(depth: np.ndarray, box: np.ndarray | tuple[float, float, float, flo
     valid = np.isfinite(crop) & (crop > 0)
     if max_depth is not None:
         valid &= crop < max_depth - 1e-3
+    if floor is not None:
+        valid &= ~floor[y1:y2, x1:x2]
     ch, cw = crop.shape
     my, mx = int(ch * (1 - centre_frac) / 2), int(cw * (1 - centre_frac) / 2)
     centre = np.zeros_like(valid)

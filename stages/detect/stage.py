@@ -16,7 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext
 from shm import MessageSpec
 from stages.detect.base import Detections, Detector, FrameInput
-from stages.detect.masks import box_mask
+from stages.detect.masks import box_mask, floor_pixels
 from stages.detect.semantic import SemanticParams
 from stages.detect.vocab import match_labels, phrases
 
@@ -114,12 +114,10 @@ class DetectStage(Stage):
         frame = FrameInput(np.asarray(a["rgb"]), np.asarray(a["depth"]), a.get("instance"), a.get("category"))
         det = self.detector.detect(frame)
         det = det.select(np.argsort(-det.scores)[: self.capacity])
-        max_depth = obs.meta.get("camera", {}).get("max_depth")
-        arrays = self.pack(det, frame, np.asarray(a["pose"], np.float64), max_depth)
+        arrays = self.pack(det, frame, np.asarray(a["pose"], np.float64), obs.meta.get("camera", {}))
         return {"detections": Out(arrays, self.meta(det, obs.meta))}
 
-    def pack(self, det: Detections, frame: FrameInput, pose: np.ndarray,
-             max_depth: float | None) -> dict[str, np.ndarray]:
+    def pack(self, det: Detections, frame: FrameInput, pose: np.ndarray, camera: dict) -> dict[str, np.ndarray]:
         assert frame.depth is not None
         k = self.capacity
         h, w = frame.depth.shape
@@ -128,9 +126,11 @@ class DetectStage(Stage):
         masks = np.zeros((k, h, w), bool)
         n = len(det)
         boxes[:n], scores[:n] = det.boxes, det.scores
-        if self.p.masks:
+        if self.p.masks and n:
+            floor = floor_pixels(frame.depth, camera["hfov_deg"], camera["height"], float(pose[3])) \
+                if camera else None
             for i in range(n):
-                masks[i] = box_mask(frame.depth, det.boxes[i], max_depth=max_depth)
+                masks[i] = box_mask(frame.depth, det.boxes[i], max_depth=camera.get("max_depth"), floor=floor)
         return {"boxes": boxes, "scores": scores, "masks": masks, "depth": np.array(frame.depth, np.float32),
                 "pose": pose}
 

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from stages.detect.masks import box_mask, mask_iou
+from stages.detect.masks import box_mask, floor_pixels, mask_iou
 
 
 def test_object_in_front_of_a_wall_is_separated_from_it() -> None:
@@ -30,3 +32,20 @@ def test_iou() -> None:
     b[1:3] = True
     assert mask_iou(a, b) == 4 / 12
     assert mask_iou(np.zeros((2, 2), bool), np.zeros((2, 2), bool)) == 0.0
+
+
+def test_the_floor_around_an_object_base_is_left_out() -> None:
+    h = w = 40
+    f = (w / 2) / math.tan(math.radians(90) / 2)
+    v = np.arange(h) + 0.5 - h / 2
+    with np.errstate(divide="ignore"):
+        floor_depth = np.where(v > 0, 0.88 * f / np.maximum(v, 1e-9), 5.0)  # level camera, 0.88 m up
+    depth = np.repeat(floor_depth[:, None], w, axis=1).astype(np.float32)
+    obj = np.zeros((h, w), bool)
+    obj[14:29, 15:25] = True  # a box standing on the floor 2 m away: its base meets the floor at row 28
+    depth[obj] = 2.0
+    floor = floor_pixels(depth, 90.0, 0.88)
+    assert floor[29:, 15:25].all() and not floor[obj].any()
+    with_floor = box_mask(depth, (13, 12, 27, 34))
+    without = box_mask(depth, (13, 12, 27, 34), floor=floor)
+    assert mask_iou(without, obj) == 1.0 and mask_iou(with_floor, obj) < 1.0
