@@ -18,7 +18,7 @@ from shm import MessageSpec
 from stages.detect.base import Detections, Detector, FrameInput
 from stages.detect.masks import box_mask, floor_pixels
 from stages.detect.semantic import SemanticParams
-from stages.detect.vocab import match_labels, phrases
+from stages.detect.vocab import default_embedder, match_labels, phrases
 
 
 class DetectParams(BaseModel):
@@ -84,6 +84,8 @@ class DetectStage(Stage):
         self.p: DetectParams = ctx.params
         self.capacity = detections_spec_check(ctx.writes["detections"])
         self.detector = make_detector(self.p, ctx.threads)
+        if self.detector.name != "owlv2":  # the label matcher's model loads now, not on the clock
+            default_embedder()(list(self.detector.vocabulary))
         obs = {a.name: a.shape for a in ctx.reads["obs"].arrays}
         if self.detector.name == "centernet":  # the first run of a graph costs seconds: not on the clock
             self.detector.detect(FrameInput(np.zeros(obs["rgb"], np.uint8)))
