@@ -160,11 +160,15 @@ def test_supervisor_killed_stages_exit_and_next_start_sweeps(tmp_path: Path, pip
     p.proc.kill()
     p.proc.communicate()
     t0 = time.monotonic()
-    while processes_mentioning(str(p.run_dir)) and time.monotonic() - t0 < 5:
+
+    def alive() -> bool:  # a process mid-exit has lost its command line before it is a zombie
+        return bool(processes_mentioning(str(p.run_dir))) or any(process_start_time(pid) is not None for pid in pids)
+
+    while alive() and time.monotonic() - t0 < 5:
         time.sleep(0.05)
     assert processes_mentioning(str(p.run_dir)) == [], "stages outlived their supervisor"
-    assert time.monotonic() - t0 < 2.5
     assert all(process_start_time(pid) is None for pid in pids)  # gone or a zombie
+    assert time.monotonic() - t0 < 2.5
     left = list_objects(f"rtnav.{run_id}.")
     assert left, "a SIGKILLed supervisor cannot unlink: its segments must still be there to sweep"
     sweep_stale(f"rtnav.{run_id}.")  # what the next start does first
