@@ -1,5 +1,5 @@
 """`centernet`: the COCO-80 MobileNetV3-CenterNet of the npm package @vladmandic/human, run by our
-TF.js graph runner on torch (stages.detect.tfjs_graph): no TensorFlow, no Node at run time.
+TF.js graph runner on torch (stages.detect.tfjs): no TensorFlow, no Node at run time.
 
 Pre- and post-processing follow human's src/object/centernet.ts: the RGB frame (0..255) is resized
 bilinearly to the model's 512x512 input as tf.image.resizeBilinear does; the graph's own top-k

@@ -16,7 +16,7 @@ import torch
 
 from pipeline.errors import UserError
 from stages.detect.assets import centernet_model_json
-from stages.detect.tfjs_graph import GraphModel, read_model_files, resize_bilinear
+from stages.detect.tfjs import GraphModel, read_model_files, resize_bilinear
 
 INPUT = "tower_0/images"
 DETECTIONS = "tower_0/detections"

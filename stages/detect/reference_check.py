@@ -15,7 +15,7 @@ import numpy as np
 
 from pipeline.errors import UserError
 from stages.detect.centernet_model import DETECTIONS, KEYPOINTS, OUTPUTS, WH, centernet_outputs
-from stages.detect.tfjs_graph import GraphModel
+from stages.detect.tfjs import GraphModel
 
 FIXTURES = Path(__file__).resolve().parents[2] / "tests" / "stages" / "detect" / "fixtures"
 FIXTURE_NAMES = ("render_a", "render_b", "noise", "gradient", "render_small")

@@ -1,4 +1,4 @@
-"""Write the TF.js reference fixtures for tests/stages/detect/test_tfjs_graph.py (needs Node; never run by tests).
+"""Write the TF.js reference fixtures for tests/stages/detect/tfjs/test_graph.py (needs Node; never run by tests).
 
     (cd tools/tfjs_reference && npm ci)        # @tensorflow/tfjs, pure-JS CPU backend
     .venv/bin/python tools/tfjs_reference/make_fixtures.py
