@@ -23,8 +23,8 @@ def model_dir(given: str | Path | None = None) -> Path:
     """The folder to load from, or a UserError naming what is missing."""
     raw = given or os.environ.get("RTNAV_OWLV2_DIR")
     if not raw:
-        raise UserError("detector 'owlv2': no weights folder (set params.model_dir or RTNAV_OWLV2_DIR to a "
-                        "save_pretrained folder of an OWLv2 model, processor and tokenizer)")
+        raise UserError("detector 'owlv2': no weights folder (set the detect stage's params.owlv2_dir or "
+                        "RTNAV_OWLV2_DIR to a save_pretrained folder of an OWLv2 model, processor and tokenizer)")
     path = Path(raw)
     missing = [n for n in REQUIRED if not (path / n).exists()]
     weights = list(path.glob("*.safetensors")) + list(path.glob("pytorch_model*.bin"))

@@ -13,8 +13,10 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from pipeline.errors import UserError
 from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext
 from shm import MessageSpec
+from stages.detect.assets import centernet_model_json
 from stages.detect.base import Detections, Detector, FrameInput
 from stages.detect.masks import box_mask, floor_pixels
 from stages.detect.semantic import SemanticParams
@@ -78,6 +80,15 @@ class DetectStage(Stage):
         detections_spec_check(writes["detections"], obs["depth"].shape)
         if params.backend == "semantic" and "instance" not in obs:
             raise ValueError("DetectStage: backend 'semantic' needs obs instance and category masks")
+        try:  # refuse missing weights before anything starts
+            if params.backend == "owlv2":
+                from stages.detect.owlv2 import model_dir
+
+                model_dir(params.owlv2_dir)
+            elif params.backend == "centernet":
+                centernet_model_json()
+        except UserError as exc:
+            raise ValueError(str(exc)) from None
 
     def setup(self, ctx: StageContext) -> None:
         super().setup(ctx)

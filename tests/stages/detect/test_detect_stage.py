@@ -70,3 +70,12 @@ def test_channel_shape_mismatch_is_refused() -> None:
     bad = MessageSpec((ArraySpec("boxes", "float32", (K, 4)),), meta_max=64)
     with pytest.raises(ValueError, match="wrong or missing"):
         DetectStage.check_channels({"obs": OBS}, {"detections": bad}, DetectParams(backend="semantic"))
+
+
+def test_missing_weights_are_refused_when_the_graph_is_checked(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    monkeypatch.delenv("RTNAV_OWLV2_DIR", raising=False)
+    with pytest.raises(ValueError, match="no weights folder"):
+        DetectStage.check_channels({"obs": OBS}, {"detections": DETS}, DetectParams(backend="owlv2"))
+    monkeypatch.setenv("RTNAV_CACHE", str(tmp_path))
+    with pytest.raises(ValueError, match="CenterNet weights missing"):
+        DetectStage.check_channels({"obs": OBS}, {"detections": DETS}, DetectParams(backend="centernet"))
