@@ -1,13 +1,15 @@
 """The mapper stage: folds every `obs` frame into the obstacle map and explored area, extracts
 frontiers, and folds each new `detections` message into the object graph.
 
-Writes `map` (obstacles, explored, navigable), `frontiers` (waypoints, padded, count in meta) and
-`objects` (the object graph as msgpack meta). A new episode (obs meta `index`) starts empty maps;
-the finished episode's object graph is appended to the run folder's objects.jsonl.
+Writes `map` (obstacles, explored, navigable; centred on the episode's start, the origin in the
+meta), `frontiers` (waypoints, padded, count in meta) and `objects` (the object graph as msgpack
+meta). A new episode (obs meta `index`) starts empty maps; the finished episode's object graph is
+appended to the run folder's objects.jsonl.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import cv2
@@ -61,10 +63,11 @@ class MapperStage(Stage):
         self.last_detections = -1
         self.rng = np.random.default_rng(0)
 
-    def _reset(self, index: int, episode: str) -> None:
+    def _reset(self, index: int, episode: str, pose: np.ndarray) -> None:
+        """Empty maps centred on the episode's first pose (as VLFM's: the start is the map centre)."""
         self._dump()
         self.episode, self.episode_id = index, episode
-        self.map = ObstacleMap(self.cfg)
+        self.map = ObstacleMap(dataclasses.replace(self.cfg, origin_xz=(float(pose[0]), float(pose[1]))))
         self.graph = ObjectGraph()
         self.last_detections = -1
 
@@ -72,10 +75,10 @@ class MapperStage(Stage):
         obs = inputs.get("obs")
         if obs is None or obs.meta.get("done"):
             return None
-        if obs.meta["index"] != self.episode:
-            self._reset(obs.meta["index"], obs.meta["episode"])
-        cam = obs.meta["camera"]
         pose = np.asarray(obs.arrays["pose"], np.float64)
+        if obs.meta["index"] != self.episode:
+            self._reset(obs.meta["index"], obs.meta["episode"], pose)
+        cam = obs.meta["camera"]
         self.map.update(np.asarray(obs.arrays["depth"]), pose, cam["hfov_deg"], cam["height"], cam["min_depth"],
                         cam["max_depth"], cam.get("floor_y", 0.0))
         dets = inputs.get("detections")
@@ -83,18 +86,20 @@ class MapperStage(Stage):
                 and dets.meta.get("index") == self.episode:
             self.last_detections = dets.frame_id
             self.fold_detections(dets)
-        fronts = extract_frontiers(self.map.explored, self.map.obstacles, self.cfg, navigable=self.map.navigable,
+        cfg = self.map.cfg
+        fronts = extract_frontiers(self.map.explored, self.map.obstacles, cfg, navigable=self.map.navigable,
                                    bbox=self.map.explored_bbox)
         fronts.sort(key=lambda f: -f.length_px)
         wp = np.zeros((self.capacity, 2))
         lengths = []
         for i, f in enumerate(fronts[: self.capacity]):
-            wp[i] = f.waypoint_xz if f.waypoint_xz is not None else self.cfg.px_to_world(*f.waypoint_px)
-            lengths.append(round(f.length_px / self.cfg.px_per_m, 2))
+            wp[i] = f.waypoint_xz if f.waypoint_xz is not None else cfg.px_to_world(*f.waypoint_px)
+            lengths.append(round(f.length_px / cfg.px_per_m, 2))
         meta = {"index": self.episode, "episode": obs.meta["episode"]}
+        map_meta = {**meta, "origin_xz": list(cfg.origin_xz), "px_per_m": cfg.px_per_m}
         return {
             "map": Out({"obstacles": self.map.obstacles, "explored": self.map.explored,
-                        "navigable": self.map.navigable}, meta),
+                        "navigable": self.map.navigable}, map_meta),
             "frontiers": Out({"waypoints": wp}, {**meta, "n": len(lengths), "lengths_m": lengths,
                                                  "total": len(fronts)}),
             "objects": Out({}, {**meta, "objects": self.graph.to_message(agent_xz=(pose[0], pose[1]))}),

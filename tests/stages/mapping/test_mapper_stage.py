@@ -74,3 +74,12 @@ def test_the_same_detection_message_is_folded_once_and_a_new_episode_starts_empt
     assert out["objects"].meta["objects"][0]["n_views"] == 1
     out = s.step({"obs": obs(pose, 3, index=1), "detections": d})  # detections of the old episode
     assert out["objects"].meta["objects"] == [] and out["objects"].meta["index"] == 1
+
+
+def test_the_map_is_centred_on_the_episode_start_far_from_the_world_origin() -> None:
+    s = mapper()  # a 400 px map at 20 px/m spans 20 m: (40, -35) would be off a map centred on (0, 0)
+    out = s.step({"obs": obs((40.0, -35.0, 0.0, 0.0), 1)})
+    assert out["map"].meta["origin_xz"] == [40.0, -35.0]
+    assert out["map"].arrays["obstacles"].any()
+    wp = out["frontiers"].arrays["waypoints"][: out["frontiers"].meta["n"]]
+    assert len(wp) and (np.abs(wp - [40.0, -35.0]) < 6).all()
