@@ -117,7 +117,9 @@ def score(dets: Detections, truth: list[Truth], category: str, scores: CategoryS
         if len(cand) == 0:
             scores.false_pos += 1
             continue
-        j = int(cand[np.argmax(ious[k, cand])])
+        counted = cand[np.asarray(big)[cand]]  # as COCO: match an object that counts before an ignored one
+        pool = counted if len(counted) else cand
+        j = int(pool[np.argmax(ious[k, pool])])
         used[j] = True
         if big[j]:
             scores.true_pos += 1

@@ -87,8 +87,11 @@ class Host:
         return None
 
     def wait_for_go(self) -> str:
+        """'run' or 'stop'. A stage that asked to finish during setup stops here."""
         while True:
             cmd = self.command()
+            if cmd == "finish":
+                return "stop"
             if cmd in ("run", "stop"):
                 return cmd
             self.control.wait(self._last_ctl, POLL_S)

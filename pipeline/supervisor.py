@@ -247,8 +247,8 @@ class Supervisor:
         if inst is None:
             if st.next_start is not None and now >= st.next_start and st.swap is None:
                 st.next_start = None
-                try:
-                    st.current = self._spawn(st, st.impl, "run")
+                try:  # restarted before the start barrier opened: it waits at the barrier too
+                    st.current = self._spawn(st, st.impl, "run" if self.startup_s is not None else "start")
                 except OSError as exc:
                     st.ended = f"failed (cannot start: {exc})"
             return
@@ -295,6 +295,8 @@ class Supervisor:
     def _start_swap(self, st: StageState, impl: str, conn: Any) -> str | None:
         if st.swap is not None:
             return f"stage {st.name!r} is already being swapped"
+        if self.startup_s is None:
+            return "the pipeline is still starting (stages in setup): swap once every stage runs"
         if st.current is None:
             return f"stage {st.name!r} is not running"
         if not IMPL.match(impl):
@@ -338,6 +340,8 @@ class Supervisor:
             if old is not None:
                 if old.last_status().get("state") == "yielded" and now - sw["handover_at"] > 2.0:
                     self._kill(old)  # yielded but stuck in teardown
+                elif now - sw["requested"] > SWAP_TIMEOUT_S:
+                    self._kill(new)  # the old one never yielded: give up on the new one
                 return
             if status.get("state") != "running":
                 return

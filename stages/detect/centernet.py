@@ -48,8 +48,13 @@ def postprocess(raw: np.ndarray, width: int, height: int, sx: float, sy: float, 
         return Detections()
     scale = np.array([sx, sy, sx, sy], np.float32)
     boxes = np.clip(raw[:, :4] * scale, 0, [width, height, width, height])
+    inside = (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])  # none wholly in the letterbox padding
+    raw, boxes = raw[inside], boxes[inside]
+    if len(raw) == 0:
+        return Detections()
     xywh = np.column_stack([boxes[:, :2], boxes[:, 2:] - boxes[:, :2]]).tolist()
-    picked = np.asarray(cv2.dnn.NMSBoxes(xywh, raw[:, 4].tolist(), threshold, iou), int).reshape(-1)
+    # already thresholded above; NMSBoxes keeps only scores strictly over its own threshold
+    picked = np.asarray(cv2.dnn.NMSBoxes(xywh, raw[:, 4].tolist(), 0.0, iou), int).reshape(-1)
     picked = picked[np.argsort(-raw[picked, 4])]
     return Detections(boxes[picked], raw[picked, 4], [COCO_LABELS[int(c)] for c in raw[picked, 5]])
 

@@ -28,13 +28,14 @@ def floor_pixels(depth: np.ndarray, hfov_deg: float, camera_height: float, pitch
 
 
 def box_mask(depth: np.ndarray, box: np.ndarray | tuple[float, float, float, float], tolerance_m: float = 0.3,
-             relative: float = 0.1, centre_frac: float = 0.4, max_depth: float | None = None,
-             floor: np.ndarray | None = None) -> np.ndarray:
+             relative: float = 0.1, centre_frac: float = 0.4, min_depth: float | None = None,
+             max_depth: float | None = None, floor: np.ndarray | None = None) -> np.ndarray:
     """Bool (H, W) mask of the object in `box` (x1, y1, x2, y2 pixels; x2/y2 exclusive).
 
     The depth band is median +- (tolerance_m + relative * median) of the central `centre_frac` of
     the box, so the band widens with range as depth noise and object size in depth do. Pixels at
-    `max_depth` (no return) and `floor` pixels (see floor_pixels) are never the object.
+    the clip limits `min_depth`/`max_depth` (too near, or no return: their depth is not the
+    surface's) and `floor` pixels (see floor_pixels) are never the object.
     """
     h, w = depth.shape
     x1, y1, x2, y2 = (round(float(v)) for v in box)
@@ -44,6 +45,8 @@ def box_mask(depth: np.ndarray, box: np.ndarray | tuple[float, float, float, flo
         return mask
     crop = depth[y1:y2, x1:x2]
     valid = np.isfinite(crop) & (crop > 0)
+    if min_depth is not None:
+        valid &= crop > min_depth + 1e-3
     if max_depth is not None:
         valid &= crop < max_depth - 1e-3
     if floor is not None:

@@ -30,7 +30,7 @@ class DetectParams(BaseModel):
     owlv2_dir: str | None = None
     semantic: SemanticParams = SemanticParams()
     match_threshold: float = Field(default=0.6, ge=0, le=1)
-    masks: bool = True  # box-prompted depth masks (the MobileSAM stand-in)
+    masks: bool = True  # box-prompted depth masks (the MobileSAM stand-in); false: the whole box
 
 
 def make_detector(p: DetectParams, threads: int = 1) -> Detector:
@@ -143,7 +143,12 @@ class DetectStage(Stage):
             floor = floor_pixels(frame.depth, camera["hfov_deg"], camera["height"], float(pose[3])) \
                 if camera else None
             for i in range(n):
-                masks[i] = box_mask(frame.depth, det.boxes[i], max_depth=camera.get("max_depth"), floor=floor)
+                masks[i] = box_mask(frame.depth, det.boxes[i], min_depth=camera.get("min_depth"),
+                                    max_depth=camera.get("max_depth"), floor=floor)
+        else:
+            for i in range(n):
+                x1, y1, x2, y2 = (round(float(v)) for v in det.boxes[i])
+                masks[i, max(0, y1):max(0, y2), max(0, x1):max(0, x2)] = True
         return {"boxes": boxes, "scores": scores, "masks": masks, "depth": np.array(frame.depth, np.float32),
                 "pose": pose}
 

@@ -4,7 +4,8 @@ frontiers, and folds each new `detections` message into the object graph.
 Writes `map` (obstacles, explored, navigable; centred on the episode's start, the origin in the
 meta), `frontiers` (waypoints, padded, count in meta) and `objects` (the object graph as msgpack
 meta). A new episode (obs meta `index`) starts empty maps; the finished episode's object graph is
-appended to the run folder's objects.jsonl.
+appended to the run folder's objects.jsonl (a swapped or restarted mapper appends again: the last
+line of an episode index wins).
 """
 
 from __future__ import annotations
@@ -13,13 +14,14 @@ import dataclasses
 import json
 
 import cv2
+import msgpack
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext
 from shm import Message, MessageSpec
 from stages.mapping.frontiers import extract_frontiers
-from stages.mapping.object_graph import ObjectGraph
+from stages.mapping.object_graph import GraphConfig, ObjectGraph
 from stages.mapping.obstacle_map import MapConfig, ObstacleMap
 from stages.mapping.projection import back_project
 
@@ -63,26 +65,32 @@ class MapperStage(Stage):
         self.last_detections = -1
         self.rng = np.random.default_rng(0)
 
-    def _reset(self, index: int, episode: str, pose: np.ndarray) -> None:
+    def _reset(self, index: int, episode: str, pose: np.ndarray, cam: dict) -> None:
         """Empty maps centred on the episode's first pose (as VLFM's: the start is the map centre)."""
         self._dump()
         self.episode, self.episode_id = index, episode
         self.map = ObstacleMap(dataclasses.replace(self.cfg, origin_xz=(float(pose[0]), float(pose[1]))))
-        self.graph = ObjectGraph()
+        self.graph = ObjectGraph(GraphConfig(max_depth=cam["max_depth"], camera_height=cam["height"]))
         self.last_detections = -1
+        self.off_map = False
 
     def step(self, inputs: Inputs) -> Outputs | None:
         obs = inputs.get("obs")
         if obs is None or obs.meta.get("done"):
             return None
         pose = np.asarray(obs.arrays["pose"], np.float64)
-        if obs.meta["index"] != self.episode:
-            self._reset(obs.meta["index"], obs.meta["episode"], pose)
         cam = obs.meta["camera"]
-        self.map.update(np.asarray(obs.arrays["depth"]), pose, cam["hfov_deg"], cam["height"], cam["min_depth"],
-                        cam["max_depth"], cam.get("floor_y", 0.0))
-        dets = inputs.get("detections")
-        if isinstance(dets, Message) and dets.frame_id != self.last_detections \
+        if obs.meta["index"] != self.episode:
+            self._reset(obs.meta["index"], obs.meta["episode"], pose, cam)
+        try:
+            self.map.update(np.asarray(obs.arrays["depth"]), pose, cam["hfov_deg"], cam["height"],
+                            cam["min_depth"], cam["max_depth"], cam.get("floor_y", 0.0))
+        except ValueError as exc:  # the robot left the map: keep what it has, say so once
+            if not self.off_map:
+                self.ctx.log.warning("episode %s: %s; the map stops growing", self.episode_id, exc)
+                self.off_map = True
+        dets = inputs.get("detections")  # a Message, or a Borrowed with `inputs: borrow`
+        if dets is not None and not isinstance(dets, list) and dets.frame_id != self.last_detections \
                 and dets.meta.get("index") == self.episode:
             self.last_detections = dets.frame_id
             self.fold_detections(dets)
@@ -102,8 +110,18 @@ class MapperStage(Stage):
                         "navigable": self.map.navigable}, map_meta),
             "frontiers": Out({"waypoints": wp}, {**meta, "n": len(lengths), "lengths_m": lengths,
                                                  "total": len(fronts)}),
-            "objects": Out({}, {**meta, "objects": self.graph.to_message(agent_xz=(pose[0], pose[1]))}),
+            "objects": Out({}, {**meta, **self._objects_meta(pose)}),
         }
+
+    def _objects_meta(self, pose: np.ndarray) -> dict:
+        """The graph, confirmed and best-scored objects first, cut to what the channel holds."""
+        objs = sorted(self.graph.to_message(agent_xz=(pose[0], pose[1])),
+                      key=lambda o: (not o["confirmed"], o["blacklisted"], -o["score"]))
+        limit = self.ctx.writes["objects"].meta_max - 256
+        n = len(objs)
+        while n and len(msgpack.packb(objs[:n])) > limit:
+            n = n * 3 // 4
+        return {"objects": objs[:n], "total": len(objs)}
 
     def _dump(self) -> None:
         if self.episode is None or self.ctx.run_dir is None:

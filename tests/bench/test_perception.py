@@ -27,6 +27,11 @@ def test_greedy_matching_and_the_ignore_rule_for_small_objects() -> None:
     # detection of the tiny tv counts neither way; the chair is another category's business
     assert (s.true_pos, s.false_pos, s.truths) == (1, 2, 1)
     assert s.recall == 1.0 and s.precision == 1 / 3
+    # a detection overlapping an ignored object more than a counted one (IoU 0.92 vs 0.55) hits the counted one
+    both = [truth([0, 0, 100, 100], 0.1), truth([0, 0, 100, 60], 0.01, instance=2)]
+    near = CategoryScore()
+    score(Detections(np.array([[0, 0, 100, 55]], np.float32), np.array([0.9]), ["tv"]), both, "tv", near)
+    assert (near.true_pos, near.false_pos) == (1, 0)
     empty = CategoryScore()
     score(Detections(), gts, "tv", empty)
     assert empty.recall == 0.0 and np.isnan(empty.precision)

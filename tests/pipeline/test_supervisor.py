@@ -252,3 +252,19 @@ def test_no_stage_runs_before_every_stage_is_set_up(tmp_path: Path, pipelines: l
     camera = p.profile()["stages"]["camera"]
     ran_s = summary["duration_s"] - summary["startup_s"]
     assert camera["steps"] <= 20 * ran_s + 5, (camera["steps"], summary)  # the camera waited for the relay
+
+
+def test_a_swap_before_every_stage_is_set_up_is_refused(tmp_path: Path, pipelines: list[Pipeline]) -> None:
+    doc = toy_chain(camera_hz=20, detector_hz=5, work_ms=10)
+    doc["stages"]["relay"]["impl"] = "stages.toy:WarmupPassThrough"
+    doc["stages"]["relay"]["params"] = {"load_s": 3.0}
+    p = Pipeline(tmp_path, doc, duration=None)
+    pipelines.append(p)
+    end = time.monotonic() + 20
+    while not (p.run_dir / "control.sock").exists() and time.monotonic() < end:
+        time.sleep(0.05)
+    answer = request(p.run_dir, {"cmd": "swap", "stage": "detector", "impl": "stages.toy:Slow"})
+    assert not answer["ok"] and "still starting" in answer["error"], answer
+    p.wait_running()
+    request(p.run_dir, {"cmd": "stop"})
+    assert p.wait_exit() == 0, p.output

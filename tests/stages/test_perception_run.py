@@ -1,4 +1,4 @@
-"""Perception under the real supervisor: CenterNet and the mapper beside the oracle driver."""
+"""Perception under the real supervisor: a detector and the mapper beside the oracle driver."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import yaml
 
 from stages.sim.episodes import write_split
 from stages.sim.generate import TARGETS, generate
+from stages.sim.scene import CATEGORIES
 from tests.pipeline.harness import Pipeline, processes_mentioning
 
 
@@ -19,8 +20,14 @@ def episode_file(tmp_path_factory: pytest.TempPathFactory) -> str:
     return str(write_split(out, "val_mini", generate(seed=9, scenes=1, per_scene=2), list(TARGETS)))
 
 
-def test_perception_graph_detects_and_maps_while_the_oracle_drives(tmp_path: Path, episode_file: str) -> None:
+@pytest.mark.parametrize("backend", ["centernet", "semantic"])
+def test_perception_graph_detects_and_maps_while_the_oracle_drives(tmp_path: Path, episode_file: str,
+                                                                   backend: str) -> None:
     doc = yaml.safe_load((Path(__file__).parents[2] / "profiles" / "perception.yaml").read_text())
+    if backend == "semantic":  # the stand-in reads the answer key: the sim must publish the masks
+        masks = {"dtype": "int32", "shape": [240, 320]}
+        doc["channels"]["obs"]["arrays"] |= {"instance": masks, "category": dict(masks)}
+        doc["stages"]["detect"]["params"] = {"backend": "semantic"}
     p = Pipeline(tmp_path, doc, clock="sync", extra=["--episodes", episode_file, "--limit", "1"])
     try:
         assert p.wait_exit(timeout=300) == 0, p.output
@@ -29,8 +36,11 @@ def test_perception_graph_detects_and_maps_while_the_oracle_drives(tmp_path: Pat
     assert processes_mentioning(str(p.run_dir)) == []
     summary = json.loads((p.run_dir / "summary.json").read_text())
     assert summary["episodes"] == 1 and summary["success_rate"] == 1.0, summary
+    assert summary["startup_s"] > 0
     profile = json.loads((p.run_dir / "profile.json").read_text())["stages"]
     assert profile["detect"]["steps"] > 0 and profile["mapper"]["steps"] > 0, (summary, p.output)
     assert profile["detect"]["restarts"] == 0 and profile["mapper"]["restarts"] == 0
     (graph,) = [json.loads(ln) for ln in (p.run_dir / "objects.jsonl").read_text().splitlines()]
     assert graph["index"] == 0 and isinstance(graph["objects"], list)
+    if backend == "semantic":  # detections reached the mapper and became objects of the scene's kinds
+        assert graph["objects"] and {o["label"] for o in graph["objects"]} <= set(CATEGORIES), graph

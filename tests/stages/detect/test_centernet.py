@@ -21,11 +21,13 @@ def raw_rows(*rows: tuple[float, ...]) -> np.ndarray:
 def test_threshold_nms_and_scaling_back_to_the_image() -> None:
     tv = COCO_LABELS.index("tv")
     raw = raw_rows((100, 100, 200, 200, 0.9, tv), (102, 101, 201, 199, 0.8, tv),  # a duplicate
-                   (300, 300, 400, 380, 0.5, COCO_LABELS.index("chair")), (0, 0, 10, 10, 0.1, 0))
+                   (300, 300, 400, 420, 0.5, COCO_LABELS.index("chair")), (0, 0, 10, 10, 0.1, 0),
+                   (100, 420, 200, 500, 0.6, tv),  # wholly in the letterbox padding below the image
+                   (400, 0, 450, 40, 0.25, COCO_LABELS.index("bed")))  # exactly at the threshold
     det = postprocess(raw, 320, 240, 320 / 512, 320 / 512, threshold=0.25)
-    assert det.labels == ["tv", "chair"]
+    assert det.labels == ["tv", "chair", "bed"]
     np.testing.assert_allclose(det.boxes[0], [62.5, 62.5, 125, 125])
-    assert det.boxes[:, [1, 3]].max() <= 240  # clipped to the image, not the padded square
+    np.testing.assert_allclose(det.boxes[1], [187.5, 187.5, 250, 240])  # clipped to the image, not the square
 
 
 def test_letterbox_keeps_the_aspect_ratio() -> None:

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import logging
+from types import SimpleNamespace
 
+import msgpack
 import numpy as np
+import pytest
 
 from pipeline.stage import StageContext
 from shm import ArraySpec, Message, MessageSpec
@@ -83,3 +86,28 @@ def test_the_map_is_centred_on_the_episode_start_far_from_the_world_origin() -> 
     assert out["map"].arrays["obstacles"].any()
     wp = out["frontiers"].arrays["waypoints"][: out["frontiers"].meta["n"]]
     assert len(wp) and (np.abs(wp - [40.0, -35.0]) < 6).all()
+
+
+def test_leaving_the_map_is_survived_and_said_once(caplog: pytest.LogCaptureFixture) -> None:
+    s = mapper()
+    s.step({"obs": obs((0.0, 0.0, 0.0, 0.0), 1)})
+    with caplog.at_level(logging.WARNING):
+        for i in range(3):  # 30 m away: off a 20 m map centred on the start
+            far = (30.0, 0.0, 0.0, 0.0)
+            out = s.step({"obs": obs(far, 2 + i), "detections": detections(far, 2 + i)})
+    assert sum("off the map" in r.message for r in caplog.records) == 1
+    assert out["map"].arrays["obstacles"].any() and out["objects"].meta["objects"]
+
+
+def test_borrowed_detections_are_folded_and_the_object_list_fits_its_channel() -> None:
+    s = mapper()
+    d = detections((0.0, 0.0, 0.0, 0.0), 1)
+    borrowed = SimpleNamespace(frame_id=d.frame_id, meta=d.meta, arrays=d.arrays)  # what `inputs: borrow` hands
+    out = s.step({"obs": obs((0.0, 0.0, 0.0, 0.0), 1), "detections": borrowed})
+    assert len(out["objects"].meta["objects"]) == 1
+    for k in range(300):  # far more objects than 8 KiB of meta can list
+        s.graph.add_detection(f"thing{k}", 0.5, np.array([[k * 1.0, 1.0, -10.0]] * 5), 100 + k, (0.0, 0.0, 0.0, 0.0))
+    out = s.step({"obs": obs((0.0, 0.0, 0.0, 0.0), 2)})
+    meta = out["objects"].meta
+    assert meta["total"] == 301 and 0 < len(meta["objects"]) < 301
+    assert len(msgpack.packb(meta)) <= WRITES["objects"].meta_max
