@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
         floor = floor_pixels(s.frame.depth, cam.hfov_deg, cam.camera_height, s.pose.pitch)
         for t in s.truth:
             if t.category in CATEGORIES and t.coverage >= 0.02:
-                m = box_mask(s.frame.depth, t.box, min_depth=cam.min_depth, max_depth=cam.max_depth, floor=floor)
+                m = box_mask(s.frame.depth, t.box, max_depth=cam.max_depth, floor=floor)
                 ious.append(mask_iou(m, s.frame.instance == t.instance))
     results.append({"name": "mask_iou", "value": float(np.mean(ious)), "median": float(np.median(ious)),
                     "objects": len(ious)})
