@@ -10,7 +10,6 @@ cache folder and says what is missing.
 from __future__ import annotations
 
 import argparse
-import os
 import shutil
 import subprocess
 import sys
@@ -19,6 +18,7 @@ import tempfile
 from pathlib import Path
 
 from pipeline.errors import UserError
+from stages.cache import cache_root
 
 NPM_PACKAGE = "@vladmandic/human"
 NPM_VERSION = "3.3.6"
@@ -26,10 +26,8 @@ KEEP = ("package/models/centernet.json", "package/models/centernet.bin", "packag
 
 
 def cache_dir() -> Path:
-    """$RTNAV_CACHE/human (default ~/.cache/rtnav/human)."""
-    env = os.environ.get("RTNAV_CACHE")
-    base = Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "rtnav"
-    return base / "human"
+    """The detector's files, under the asset cache (default ~/.cache/rtnav/human)."""
+    return cache_root() / "human"
 
 
 def centernet_model_json(root: Path | None = None) -> Path:

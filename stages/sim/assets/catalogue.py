@@ -8,13 +8,13 @@ licence is in its header. Our categories are assigned from the model's name and 
 from __future__ import annotations
 
 import json
-import os
 import re
 import zipfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from pipeline.errors import UserError
+from stages.cache import cache_root
 
 PACKAGE = "sweethome3d-furniture"
 FURNITURE_DIR = "usr/share/sweethome3d/furniture"
@@ -55,11 +55,8 @@ class Model:
 
 
 def cache_dir() -> Path:
-    """Where fetched assets live: $RTNAV_CACHE, else ~/.cache/rtnav (outside the repo: kept between
-    clean clones on the same machine)."""
-    env = os.environ.get("RTNAV_CACHE")
-    base = Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "rtnav"
-    return base / PACKAGE
+    """The unpacked furniture package and its catalogue, under the asset cache."""
+    return cache_root() / PACKAGE
 
 
 def categorise(name: str, tags: str = "") -> str | None:
