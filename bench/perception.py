@@ -24,12 +24,14 @@ import time
 import numpy as np
 import torch
 
+from bench.mapping_timing import time_frontiers, time_map_update
 from bench.perception_set import CategoryScore, render_set, score
 from bench.stats import machine, table
 from pipeline.errors import UserError
 from stages.detect.base import Detections, FrameInput
 from stages.detect.centernet import COCO_LABELS, CenterNetDetector
 from stages.detect.masks import box_mask, floor_pixels, mask_iou
+from stages.detect.reference_check import max_abs_err_vs_reference
 from stages.detect.vocab import match_labels
 from stages.sim.assets.catalogue import load_catalogue
 from stages.sim.render import CameraConfig
@@ -76,9 +78,6 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    from stages.detect.reference_check import max_abs_err_vs_reference
-    from stages.mapping.timing import time_frontiers, time_map_update
-
     seeds = (101, 102) if args.quick else None
     samples = render_set(catalogue, seeds=seeds) if seeds else render_set(catalogue)
     reps = 5 if args.quick else 20
