@@ -102,7 +102,6 @@ class DetectStage(Stage):
             self.detector.detect(FrameInput(np.zeros(obs["rgb"], np.uint8)))
         self.episode: int | None = None
         self.target_labels: tuple[str, ...] = ()
-        self.frames = 0
 
     def _new_episode(self, category: str) -> None:
         if self.detector.name == "owlv2":
@@ -150,7 +149,7 @@ class DetectStage(Stage):
             for i in range(n):
                 x1, y1, x2, y2 = (round(float(v)) for v in det.boxes[i])
                 masks[i, max(0, y1):max(0, y2), max(0, x1):max(0, x2)] = True
-        return {"boxes": boxes, "scores": scores, "masks": masks, "depth": np.array(frame.depth, np.float32),
+        return {"boxes": boxes, "scores": scores, "masks": masks, "depth": frame.depth,  # copied once, by publishing
                 "pose": pose}
 
     def meta(self, det: Detections, obs_meta: dict) -> dict:
