@@ -16,10 +16,10 @@ from collections.abc import Iterator
 import cv2
 import numpy as np
 
+from stages.common.navgrid import NavGrid
 from stages.mapping.frontiers import extract_frontiers
 from stages.mapping.obstacle_map import ObstacleMap
 from stages.sim.kinematics import Pose, heading_to
-from stages.sim.navgrid import NavGrid
 from stages.sim.render import CameraConfig, Renderer
 from stages.sim.scene import Scene
 

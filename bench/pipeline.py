@@ -44,12 +44,12 @@ def chain_graph(inputs: str = "borrow") -> dict[str, Any]:
     chans["latency"] = {"kind": "ring", "depth": 256, "meta_max": 64,
                         "arrays": {"e2e_us": {"dtype": "float64", "shape": [1]}}}
     stages: dict[str, Any] = {"source": {"impl": "stages.toy:FrameSource", "rate_hz": RATE_HZ, "budget_ms": 10,
-                                         "writes": ["c0"]}}
+                                         "writes": {"frames": "c0"}}}
     for i in range(RELAYS):
-        stages[f"relay{i + 1}"] = {"impl": "stages.toy:PassThrough", "trigger": f"c{i}", "budget_ms": 10,
-                                   "reads": [f"c{i}"], "writes": [f"c{i + 1}"], "inputs": inputs}
-    stages["probe"] = {"impl": "stages.toy:LatencyProbe", "trigger": f"c{RELAYS}", "budget_ms": 5,
-                       "reads": [f"c{RELAYS}"], "writes": ["latency"], "inputs": inputs}
+        stages[f"relay{i + 1}"] = {"impl": "stages.toy:PassThrough", "trigger": "in", "budget_ms": 10,
+                                   "reads": {"in": f"c{i}"}, "writes": {"out": f"c{i + 1}"}, "inputs": inputs}
+    stages["probe"] = {"impl": "stages.toy:LatencyProbe", "trigger": "in", "budget_ms": 5,
+                       "reads": {"in": f"c{RELAYS}"}, "writes": {"latency": "latency"}, "inputs": inputs}
     return {"clock": "real", "channels": chans, "stages": stages}
 
 

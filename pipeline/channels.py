@@ -66,14 +66,15 @@ def close_and_unlink(channels: object) -> None:
 
 def attach_readers(run: str, graph: Graph, stage: str,
                    ring_cursors: dict[str, int] | None = None) -> dict[str, Channel]:
-    """Readers for the stage's reads; a ring reader starts after `ring_cursors[ch]` when given."""
+    """Readers for the stage's read ports (keyed by port); a ring reader starts after
+    `ring_cursors[channel]` when given."""
     readers: dict[str, Channel] = {}
     try:
-        for ch in graph.stages[stage].reads:
+        for port, ch in graph.stages[stage].reads.items():
             cd = graph.channels[ch]
             spec = cd.message_spec()
-            readers[ch] = (Slot.attach(run, ch, spec) if cd.kind == "slot"
-                           else Ring.attach(run, ch, spec, start_after=(ring_cursors or {}).get(ch)))
+            readers[port] = (Slot.attach(run, ch, spec) if cd.kind == "slot"
+                             else Ring.attach(run, ch, spec, start_after=(ring_cursors or {}).get(ch)))
     except BaseException:
         for r in readers.values():
             r.close()
@@ -82,12 +83,12 @@ def attach_readers(run: str, graph: Graph, stage: str,
 
 
 def attach_writers(run: str, graph: Graph, stage: str) -> dict[str, Channel]:
-    """Writer handles for the stage's writes; the role itself is claimed by `claim_writers`."""
+    """Writer handles for the stage's write ports; the role itself is claimed by `claim_writers`."""
     writers: dict[str, Channel] = {}
-    for ch in graph.stages[stage].writes:
+    for port, ch in graph.stages[stage].writes.items():
         cd = graph.channels[ch]
         spec = cd.message_spec()
-        writers[ch] = Slot.attach(run, ch, spec) if cd.kind == "slot" else Ring.attach(run, ch, spec, reader=False)
+        writers[port] = Slot.attach(run, ch, spec) if cd.kind == "slot" else Ring.attach(run, ch, spec, reader=False)
     return writers
 
 

@@ -16,8 +16,8 @@ from pipeline.control import request
 from pipeline.errors import UserError
 from pipeline.graph import Graph, load_graph
 from pipeline.profile import format_table
+from pipeline.results import format_results
 from pipeline.runfolder import new_run_dir, read_json, resolve_run
-from pipeline.textable import table
 
 
 class Parser(argparse.ArgumentParser):
@@ -25,14 +25,46 @@ class Parser(argparse.ArgumentParser):
         raise UserError(f"{self.prog}: {message}")
 
 
-def load_checked(path: str, clock: str | None = None) -> Graph:
-    graph = load_graph(path).with_clock(clock)
+SHORT_FORMS = (("episodes", "episodes"), ("limit", "limit"))  # run flag -> the param it sets
+
+
+def short_form_overrides(path: str, args: argparse.Namespace, sets: list[str]) -> list[str]:
+    """`--episodes F` and `--limit N`: the same param set on every stage whose params have it."""
+    extra = []
+    graph = load_graph(path, sets)
+    for flag, param in SHORT_FORMS:
+        value = getattr(args, flag, None)
+        if value is None:
+            continue
+        takers = [name for name, d in graph.stages.items()
+                  if param in _params_of(d.impl)]
+        if not takers:
+            raise UserError(f"--{flag}: no stage of {path} takes a param {param!r}")
+        extra += [f"stages.{name}.params.{param}={value}" for name in takers]
+    return extra
+
+
+def _params_of(impl: str) -> set[str]:
+    from pipeline.impl import ImplError, resolve_impl
+
+    try:
+        return set(resolve_impl(impl).Params.model_fields)
+    except ImplError:
+        return set()  # the graph check names the bad impl
+
+
+def load_checked(path: str, clock: str | None = None, sets: list[str] | None = None,
+                 args: argparse.Namespace | None = None) -> Graph:
+    sets = list(sets or [])
+    if args is not None:
+        sets += short_form_overrides(path, args, sets)
+    graph = load_graph(path, sets).with_clock(clock)
     check_graph(graph, path)
     return graph
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    graph = load_checked(args.graph)
+    graph = load_checked(args.graph, sets=args.set)
     print(f"{args.graph}: ok ({len(graph.stages)} stages, {len(graph.channels)} channels, clock {graph.clock})")
     return 0
 
@@ -46,11 +78,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UserError(f"--limit {args.limit}: expected at least 1 episode")
     if args.episodes is not None and not Path(args.episodes).exists():
         raise UserError(f"--episodes {args.episodes}: no such file")
-    graph = load_checked(args.graph, args.clock)
+    graph = load_checked(args.graph, args.clock, args.set, args)
     run_dir = new_run_dir(args.out)
     print(f"run folder: {run_dir}", flush=True)
-    run_args = {k: v for k, v in (("episodes", args.episodes), ("limit", args.limit)) if v is not None}
-    summary = Supervisor(graph, args.graph, run_dir, run_args).run(args.duration)
+    summary = Supervisor(graph, args.graph, run_dir).run(args.duration)
     if summary.get("user_error"):
         raise UserError(summary["user_error"])
     print(f"stopped: {summary['stop_reason']} after {summary['duration_s']:.1f} s; "
@@ -58,23 +89,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     for name, s in summary["stages"].items():
         if s["ended"] and s["ended"] != "stopped" and not s["ended"].startswith("finished"):
             print(f"stage {name}: {s['ended']}")
-    if "episodes" in summary:
-        print(format_metrics(summary))
-        behind = summary.get("sim_missed_ticks_pct")
-        if summary["mode"] == "real" and behind is not None and behind > 0.01:
-            print(f"warning: the simulator fell behind: it missed {behind:.1%} of its 30 Hz ticks, so the agent "
-                  "was scored against a slower world than the benchmark's")
+    results = format_results(summary)
+    if results:
+        print(results)
+    for line in summary.get("warnings", []):
+        print(f"warning: {line}")
     profile = read_json(run_dir / "profile.json")
     print(format_table(profile))
     write_plots(run_dir, profile)
     return 0
-
-
-def format_metrics(summary: dict) -> str:
-    keys = [("episodes", "episodes", "d"), ("success_rate", "SR", ".3f"), ("spl", "SPL", ".3f"),
-            ("dtg_m", "DTG m", ".2f"), ("sct", "SCT", ".3f"), ("sct_turn_aware", "SCT turn-aware", ".3f"),
-            ("sim_missed_ticks_pct", "sim missed ticks", ".2%")]
-    return table([summary], [(k, h, f) for k, h, f in keys if summary.get(k) is not None])
 
 
 def write_plots(run_dir: Path, profile: dict) -> None:
@@ -136,11 +159,14 @@ def build_parser() -> Parser:
     r.add_argument("--out", help="run folder (default: a new folder under runs/)")
     r.add_argument("--duration", type=float, help="seconds to run (default: until stopped)")
     r.add_argument("--clock", choices=["real", "sync"], help="override the graph's clock")
-    r.add_argument("--episodes", help="episode file (habitat ObjectNav json.gz) for the stages that run episodes")
-    r.add_argument("--limit", type=int, help="run at most N episodes")
+    r.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override a field of the graph, e.g. stages.sim.params.limit=3 (repeatable)")
+    r.add_argument("--episodes", help="short for --set stages.S.params.episodes=FILE on each stage S taking it")
+    r.add_argument("--limit", type=int, help="short for --set stages.S.params.limit=N on each stage S taking it")
     r.set_defaults(fn=cmd_run)
     c = sub.add_parser("check", help="validate a graph file and its implementations")
     c.add_argument("graph")
+    c.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a field")
     c.set_defaults(fn=cmd_check)
     s = sub.add_parser("status", help="stages of a running pipeline")
     s.add_argument("run", nargs="?", help="run folder (default: runs/latest)")

@@ -6,12 +6,19 @@
       events: {kind: ring, depth: 16, policy: overwrite, arrays: {}}
     stages:
       camera: {impl: stages.toy:FrameSource, rate_hz: 30, budget_ms: 10, writes: [frames]}
-      relay:  {impl: stages.toy:PassThrough, trigger: frames, budget_ms: 5, reads: [frames], writes: [out]}
+      relay:  {impl: stages.toy:PassThrough, trigger: in, budget_ms: 5, reads: {in: frames}, writes: {out: events}}
+
+`reads`/`writes` map the stage's ports to channels (a list maps each port to the channel of its
+name); `trigger` names a read port. A file may start from another (`extends: base.yaml`, relative
+to the file): mappings merge key by key, any other value replaces, and `null` removes a key (a
+stage, a channel, a param). `overrides` (`stages.mapper.params.px_per_m=10`, the CLI's `--set`)
+apply after that, and the result is validated like the file.
 """
 
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -59,8 +66,8 @@ class StageDecl(Strict):
     rate_hz: float | None = Field(default=None, gt=0, le=1000)
     trigger: str | None = None
     budget_ms: float = Field(gt=0)
-    reads: list[str] = Field(default_factory=list)
-    writes: list[str] = Field(default_factory=list)
+    reads: dict[str, str] = Field(default_factory=dict)  # port -> channel
+    writes: dict[str, str] = Field(default_factory=dict)
     params: dict[str, Any] = Field(default_factory=dict)
     restart: RestartDecl = Field(default_factory=RestartDecl)
     cpu: list[int] | None = None
@@ -69,6 +76,19 @@ class StageDecl(Strict):
     # slot cells (no copy); its outputs are committed only if those stayed whole, else dropped and
     # counted as torn inputs. For steps shorter than (cells - 1) writer periods.
     inputs: Literal["copy", "borrow"] = "copy"
+
+    @field_validator("reads", "writes", mode="before")
+    @classmethod
+    def _ports(cls, v: Any) -> Any:
+        """A list names ports that read (write) the channels of the same name."""
+        if isinstance(v, list):
+            dup = next((c for i, c in enumerate(v) if c in v[:i]), None)
+            if dup is not None:
+                raise ValueError(f"channel {dup!r} is listed twice")
+            if not all(isinstance(c, str) for c in v):
+                raise ValueError("expected channel names")
+            return {c: c for c in v}
+        return v
 
     @field_validator("impl")
     @classmethod
@@ -105,7 +125,7 @@ class Graph(Strict):
         return self if clock is None else self.model_copy(update={"clock": clock})
 
     def writer_of(self, channel: str) -> str | None:
-        return next((s for s, d in self.stages.items() if channel in d.writes), None)
+        return next((s for s, d in self.stages.items() if channel in d.writes.values()), None)
 
 
 def _path(loc: tuple[Any, ...]) -> str:
@@ -170,11 +190,9 @@ def parse_graph(doc: Any, file: str) -> Graph:
     return graph
 
 
-def load_graph(path: str | Path) -> Graph:
-    """Read and validate a graph file (schema only; `pipeline.checks` does the cross-checks)."""
-    file = str(path)
+def _read_doc(path: Path, file: str) -> Any:
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError:
         raise GraphError(file, "", "not a UTF-8 text file") from None
     except FileNotFoundError:
@@ -182,10 +200,83 @@ def load_graph(path: str | Path) -> Graph:
     except OSError as exc:
         raise GraphError(file, "", f"cannot read: {exc.strerror}") from None
     try:
-        doc = yaml.safe_load(text)
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}: " if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise GraphError(file, "", f"{where}not valid YAML ({problem})") from None
+
+
+def merge(base: Any, over: Any) -> Any:
+    """`over` on top of `base`: mappings merge key by key, `None` removes a key, anything else replaces."""
+    if not (isinstance(base, dict) and isinstance(over, dict)):
+        return over
+    out = dict(base)
+    for k, v in over.items():
+        if v is None:
+            out.pop(k, None)
+        else:
+            out[k] = merge(out.get(k), v)
+    return out
+
+
+def load_doc(path: str | Path, _chain: tuple[str, ...] = ()) -> Any:
+    """The YAML document of a graph file with its `extends` chain resolved (not yet validated)."""
+    file = str(path)
+    doc = _read_doc(Path(path), file)
+    if not isinstance(doc, dict) or "extends" not in doc:
+        return doc
+    base_name = doc.pop("extends")
+    if not isinstance(base_name, str):
+        raise GraphError(file, "extends", "expected the path of a graph file")
+    base_path = Path(path).parent / base_name
+    key = str(base_path.resolve())
+    if key in _chain or key == str(Path(path).resolve()):
+        raise GraphError(file, "extends", f"{base_name} extends itself (through {' -> '.join(_chain) or file})")
+    try:
+        base = load_doc(base_path, (*_chain, str(Path(path).resolve())))
+    except GraphError as exc:
+        raise GraphError(file, "extends", f"{base_name}: {exc.path + ': ' if exc.path else ''}{exc.message}") from None
+    if not isinstance(base, dict):
+        raise GraphError(file, "extends", f"{base_name} is not a graph file (expected a mapping)")
+    return merge(base, doc)
+
+
+def apply_override(doc: dict[str, Any], assignment: str, file: str) -> None:
+    """`a.b.c=VALUE` (VALUE read as YAML: 3, true, [1, 2], text) set in the document, in place."""
+    key, sep, raw = assignment.partition("=")
+    parts = key.strip().split(".")
+    if not sep or not all(parts):
+        raise GraphError(file, "--set", f"{assignment!r}: expected FIELD=VALUE, e.g. stages.sim.params.limit=3")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        value = raw
+    node: Any = doc
+    for depth, part in enumerate(parts[:-1]):
+        if isinstance(node, dict) and part in ("reads", "writes") and isinstance(node.get(part), list):
+            node[part] = {c: c for c in node[part]}  # the list form, as a port map to change one entry
+        if not isinstance(node, dict):
+            raise GraphError(file, ".".join(parts[:depth]), f"--set {key}: not a mapping")
+        if part not in node:
+            if depth == 1 and parts[0] in ("stages", "channels"):
+                names = ", ".join(node) or "none"
+                raise GraphError(file, ".".join(parts[: depth + 1]), f"--set {key}: no such {parts[0][:-1]} "
+                                                                     f"(the graph's {parts[0]}: {names})")
+            node[part] = {}
+        node = node[part]
+    if not isinstance(node, dict):
+        raise GraphError(file, ".".join(parts[:-1]), f"--set {key}: not a mapping")
+    node[parts[-1]] = value
+
+
+def load_graph(path: str | Path, overrides: Sequence[str] = ()) -> Graph:
+    """Read a graph file (and what it extends), apply `overrides`, validate the schema
+    (`pipeline.checks` does the cross-checks)."""
+    file = str(path)
+    doc = load_doc(path)
+    if overrides and isinstance(doc, dict):
+        for assignment in overrides:
+            apply_override(doc, assignment, file)
     return parse_graph(doc, file)

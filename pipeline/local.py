@@ -6,26 +6,27 @@ debugging with a debugger); `threads` runs each stage's loop in a thread, at its
 
 from __future__ import annotations
 
-import logging
 import os
 import threading
+from pathlib import Path
 from types import TracebackType
 
 import numpy as np
 
 from pipeline.channels import Channel, attach_readers, attach_writers, close_and_unlink, create_graph_channels
 from pipeline.checks import check_graph, topological_order
+from pipeline.context import make_context, set_up
 from pipeline.graph import Graph
 from pipeline.profile import stage_profile
 from pipeline.runner import StageRunner
-from pipeline.stage import Stage, StageContext
+from pipeline.stage import Stage
 from pipeline.tracing import SpanRecorder
 
 _runs = 0
 
 
 class LocalPipeline:
-    def __init__(self, graph: Graph, run: str | None = None, source: str = "<graph>"):
+    def __init__(self, graph: Graph, run: str | None = None, source: str = "<graph>", run_dir: Path | None = None):
         global _runs
         _runs += 1
         self.graph = graph
@@ -39,17 +40,9 @@ class LocalPipeline:
         try:
             for name in self.order:
                 decl = graph.stages[name]
-                cls = impls[name]
-                params = cls.Params.model_validate(decl.params)
                 readers, writers = attach_readers(self.run_id, graph, name), attach_writers(self.run_id, graph, name)
                 self._attached += [*readers.values(), *writers.values()]
-                stage = cls()
-                stage.setup(StageContext(
-                    name=name, run=self.run_id, params=params, clock=graph.clock, rate_hz=decl.rate_hz,
-                    budget_ms=decl.budget_ms,
-                    reads={c: graph.channels[c].message_spec() for c in decl.reads},
-                    writes={c: graph.channels[c].message_spec() for c in decl.writes},
-                    threads=decl.thread_count, log=logging.getLogger(f"rtnav.{name}")))
+                stage = set_up(impls[name], make_context(graph, name, impls[name], self.run_id, run_dir))
                 self.stages[name] = stage
                 self.runners[name] = StageRunner(name, decl, stage, readers, writers, SpanRecorder(None, 0))
         except BaseException:

@@ -6,19 +6,25 @@ single-process runner (pipeline.local), so what is tested in one is what runs in
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable, Mapping
 from contextlib import ExitStack
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, ValidationError
 
 from pipeline.graph import StageDecl
 from pipeline.internal import FLAG_BUDGET_MISS, FLAG_NO_INPUT
-from pipeline.stage import Inputs, Out, Outputs, Stage
+from pipeline.ports import Port
+from pipeline.stage import Inputs, Out, Outputs, Received, Stage
 from pipeline.timer import Ticker
 from pipeline.tracing import SpanRecorder
 from shm import Borrowed, Loan, Message, Ring, RingFullTimeout, Slot
+
+log = logging.getLogger("rtnav.runner")
 
 POLL_S = 0.05  # how often a waiting stage looks at its control channel and heartbeats
 HEARTBEAT_S = 0.1
@@ -35,8 +41,30 @@ class RunnerStats:
     budget_misses: int = 0
     publish_timeouts: int = 0
     torn_inputs: int = 0  # borrow mode: steps whose inputs the writer overwrote meanwhile
+    bad_inputs: int = 0  # messages whose meta did not fit the port's schema (the producer's fault): skipped
     first_out_ns: int = 0
     last_out_ns: int = 0
+
+
+def _error_path(exc: ValidationError) -> str:
+    err = exc.errors()[0]
+    where = ".".join(str(p) for p in err["loc"])
+    return f"{where + ': ' if where else ''}{err['msg']}"
+
+
+def dump_meta(port: Port | None, meta: Any, where: str) -> Any:
+    """The plain (msgpack-able) meta of an output, checked against the port's schema."""
+    schema = port.meta if port is not None else None
+    if isinstance(meta, BaseModel):
+        if schema is not None and not isinstance(meta, schema):
+            raise StageError(f"{where}: meta is a {type(meta).__name__}, the port carries {schema.__name__}")
+        return meta.model_dump(mode="json")
+    if schema is None:
+        return meta
+    try:
+        return schema.model_validate(meta).model_dump(mode="json")
+    except ValidationError as exc:
+        raise StageError(f"{where}: meta {_error_path(exc)}") from None
 
 
 class StageRunner:
@@ -50,63 +78,95 @@ class StageRunner:
         self.writers = writers
         self.recorder = recorder
         self.heartbeat_fn = heartbeat
-        self.primary = decl.trigger or (decl.reads[0] if decl.reads else None)
+        self.primary = decl.trigger or next(iter(decl.reads), None)
+        ctx = getattr(stage, "ctx", None)
+        self.in_ports, self.out_ports = (type(stage).ports(ctx.params) if ctx is not None
+                                         else (type(stage).reads, type(stage).writes))
+        self._where = {p: f"stage {name!r}: port {p!r} (channel {ch!r})"
+                       for p, ch in (*decl.reads.items(), *decl.writes.items())}
         self.budget_ns = int(decl.budget_ms * 1e6)
         self.stats = RunnerStats()
         self.ticker = Ticker(decl.rate_hz) if decl.rate_hz else None
         self.borrow = decl.inputs == "borrow"
-        self._cache: dict[str, Message] = {}
+        self._cache: dict[str, Received] = {}
+        self._seen: dict[str, int] = {}
+        self._warned: set[str] = set()
         self._last_trigger_seq = 0
         self._last_heartbeat = 0.0
         self._missed_reported = 0
+        if ctx is not None:  # what a stage may report of its own loop (the sim: its missed ticks)
+            ctx.loop_stats = lambda: {"steps": self.stats.steps, "missed_ticks": self.missed_ticks}
 
     # ---- inputs and outputs ----------------------------------------------------------------------
+    def _received(self, port: str, m: Message | Borrowed) -> Received | None:
+        """The message with its meta parsed into the port's schema; None (counted, logged once per port)
+        if it does not fit: a producer's broken message must not take its consumers down."""
+        decl = self.in_ports.get(port)
+        meta = m.meta
+        if decl is not None and decl.meta is not None:
+            try:
+                meta = decl.meta.model_validate(meta)
+            except ValidationError as exc:
+                self.stats.bad_inputs += 1
+                if port not in self._warned:
+                    self._warned.add(port)
+                    log.warning("%s: skipping a message whose meta does not fit %s: %s", self._where[port],
+                                decl.meta.__name__, _error_path(exc))
+                return None
+        return Received(m.seq, m.write_ns, m.sim_time, m.frame_id, meta, m.arrays)
+
     def read_inputs(self, trigger_msgs: list[Message] | None = None,
-                    stack: ExitStack | None = None) -> tuple[Inputs, Message | None, list[Borrowed]]:
-        """Newest message of each slot (copied, or borrowed into `stack`), new messages of each ring."""
+                    stack: ExitStack | None = None) -> tuple[Inputs, Received | None, list[Borrowed]]:
+        """Per read port: the newest message of a slot (copied, or borrowed into `stack`), the new
+        messages of a ring; metas parsed into the ports' schemas."""
         inputs: Inputs = {}
         borrows: list[Borrowed] = []
-        for ch, r in self.readers.items():
+        for port, r in self.readers.items():
             if isinstance(r, Ring):
-                msgs = list(trigger_msgs) if trigger_msgs and ch == self.decl.trigger else []
+                msgs = list(trigger_msgs) if trigger_msgs and port == self.decl.trigger else []
                 while len(msgs) < r.depth and (m := r.read()) is not None:
                     msgs.append(m)
-                inputs[ch] = msgs
+                inputs[port] = [r for m in msgs if (r := self._received(port, m)) is not None]
             elif self.borrow and stack is not None:
                 b = stack.enter_context(r.borrow())
                 if b is not None:
                     borrows.append(b)
-                inputs[ch] = b  # type: ignore[assignment]
+                inputs[port] = self._received(port, b) if b is not None else None
             else:
-                cached = self._cache.get(ch)
-                if cached is None or r.latest_seq() != cached.seq:  # copy only what is new
+                cached = self._cache.get(port)
+                seq = r.latest_seq()
+                if seq != self._seen.get(port):  # copy (and parse) only what is new
                     m = r.read()
                     if m is not None:
-                        self._cache[ch] = cached = m
-                inputs[ch] = cached
+                        self._seen[port] = m.seq
+                        parsed = self._received(port, m)
+                        if parsed is not None:
+                            self._cache[port] = cached = parsed
+                inputs[port] = cached
         primary = inputs.get(self.primary) if self.primary else None
         if isinstance(primary, list):
             primary = primary[-1] if primary else None
         return inputs, primary, borrows
 
-    def publish(self, outputs: Outputs | None, primary: Message | None, borrows: list[Borrowed] = ()) -> int:
+    def publish(self, outputs: Outputs | None, primary: Received | None, borrows: list[Borrowed] = ()) -> int:
         """Write every output into a loaned cell, then commit them all, or none if a borrowed input
         was overwritten meanwhile (what was computed from it may be torn). Returns the first seq."""
         if outputs is None:
             return 0
         if not isinstance(outputs, Mapping):
             raise StageError(f"stage {self.name!r}: step() returned {type(outputs).__name__}, expected a "
-                             "dict of channel -> Out or None")
+                             "dict of port -> Out or None")
         loans: list[tuple[Slot | Ring, Loan]] = []
         try:
-            for ch, out in outputs.items():
-                w = self.writers.get(ch)
+            for port, out in outputs.items():
+                w = self.writers.get(port)
                 if w is None:
-                    raise StageError(f"stage {self.name!r}: step() wrote channel {ch!r}, which is not in its "
-                                     f"writes {self.decl.writes}")
+                    raise StageError(f"stage {self.name!r}: step() wrote port {port!r}, which is not one of its "
+                                     f"mapped write ports {list(self.decl.writes)}")
                 if not isinstance(out, Out):
                     out = Out(out)
-                checked = w.cells.layout.check_arrays(out.arrays, ch)
+                checked = w.cells.layout.check_arrays(out.arrays, w.channel)
+                meta = dump_meta(self.out_ports.get(port), out.meta, self._where[port])
                 try:
                     ln = w.begin_loan(BLOCK_TIMEOUT_S)
                 except RingFullTimeout:
@@ -115,7 +175,7 @@ class StageRunner:
                 loans.append((w, ln))
                 for name, src in checked.items():
                     np.copyto(ln.arrays[name], src, casting="no")
-                ln.meta = out.meta
+                ln.meta = meta
                 ln.sim_time = out.sim_time if out.sim_time is not None else (primary.sim_time if primary else 0.0)
                 ln.frame_id = out.frame_id if out.frame_id is not None else (primary.frame_id if primary else 0)
             if borrows and not all(b.still_valid() for b in borrows):

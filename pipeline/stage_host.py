@@ -16,9 +16,10 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.channels import attach_readers, attach_writers, claim_writers, release_writers
+from pipeline.checks import resolve_stage
+from pipeline.context import make_context, set_up
 from pipeline.errors import UserError
 from pipeline.graph import Graph
-from pipeline.impl import resolve_impl, validate_params
 from pipeline.internal import (
     CONTROL_SPEC,
     STATUS_SPEC,
@@ -67,6 +68,7 @@ class Host:
             "heartbeat_ns": time.monotonic_ns(), "setup_s": self.setup_s, "error": self.error,
             "steps": st.steps if st else 0, "budget_misses": st.budget_misses if st else 0,
             "publish_timeouts": st.publish_timeouts if st else 0, "torn_inputs": st.torn_inputs if st else 0,
+            "bad_inputs": st.bad_inputs if st else 0,
             "missed_ticks": r.missed_ticks if r else 0, "drops": r.reader_drops() if r else 0,
             "first_out_ns": st.first_out_ns if st else 0, "last_out_ns": st.last_out_ns if st else 0,
             "ring_cursors": self.ring_cursors, "user_error": self.user_error,
@@ -114,22 +116,15 @@ class Host:
 
     def serve(self) -> int:
         self.report("setup")
-        cls = resolve_impl(self.spec["impl"])
-        params = validate_params(cls, self.decl.params)
+        # Checked again here: a hot swap brings an implementation the graph check never saw.
+        resolved = resolve_stage(self.graph, self.name, self.spec.get("graph_file", "<graph>"), self.spec["impl"])
         writers = attach_writers(self.run_id, self.graph, self.name)
         readers: dict[str, Slot | Ring] = {}
-        stage = cls()
-        ctx = StageContext(
-            name=self.name, run=self.run_id, params=params, clock=self.graph.clock, rate_hz=self.decl.rate_hz,
-            budget_ms=self.decl.budget_ms,
-            reads={c: self.graph.channels[c].message_spec() for c in self.decl.reads},
-            writes={c: self.graph.channels[c].message_spec() for c in self.decl.writes},
-            threads=self.decl.thread_count, log=logging.getLogger(f"rtnav.{self.name}"),
-            run_dir=Path(self.spec["run_dir"]) if self.spec.get("run_dir") else None,
-            run_args=dict(self.spec.get("run_args") or {}))
+        ctx = make_context(self.graph, self.name, resolved, self.run_id,
+                           Path(self.spec["run_dir"]) if self.spec.get("run_dir") else None)
         self.ctx = ctx
         t0 = time.monotonic()
-        stage.setup(ctx)
+        stage = set_up(resolved, ctx)
         try:
             if "torch" in sys.modules:  # a model loaded in setup: hold its pool to the stage's share
                 sys.modules["torch"].set_num_threads(self.decl.thread_count)
@@ -148,7 +143,7 @@ class Host:
             self.report("running")
             cmd = self.runner.run(self.command)
             if cmd == "yield":
-                self.ring_cursors = {c: r.cursor for c, r in readers.items() if isinstance(r, Ring)}
+                self.ring_cursors = {r.channel: r.cursor for r in readers.values() if isinstance(r, Ring)}
                 self.report("yielded")  # cursors out before the writer roles go
                 release_writers(writers)
             elif cmd == "finish":

@@ -11,7 +11,6 @@ sweeps the segments it left.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import resource
 import signal
@@ -39,6 +38,7 @@ from pipeline.internal import (
     trace_channel,
 )
 from pipeline.profile import achieved_hz, chrome_trace, stage_profile
+from pipeline.results import merge_results
 from pipeline.runfolder import run_id_for, write_json
 from shm import Ring, Slot, sweep_stale
 
@@ -94,12 +94,11 @@ class StageState:
 
 
 class Supervisor:
-    def __init__(self, graph: Graph, graph_file: str, run_dir: Path, run_args: dict[str, Any] | None = None):
+    def __init__(self, graph: Graph, graph_file: str, run_dir: Path):
         self.graph = graph
         self.graph_file = graph_file
         self.run_dir = run_dir
         self.run_id = run_id_for(run_dir)
-        self.run_args = run_args or {}
         self.user_error: str | None = None
         self.stages = {n: StageState(n, d, d.impl) for n, d in graph.stages.items()}
         self.channels: dict[str, Channel] = {}
@@ -174,7 +173,7 @@ class Supervisor:
                     "graph": self.graph.model_dump(mode="json"), "supervisor_pid": os.getpid(),
                     "threads": st.decl.thread_count, "cpu": st.decl.cpu,
                     "predecessor_gen": predecessor.gen if predecessor is not None else None,
-                    "run_dir": str(self.run_dir.resolve()), "run_args": self.run_args}
+                    "run_dir": str(self.run_dir.resolve()), "graph_file": self.graph_file}
             spec_path = self.run_dir / "stages" / f"{st.name}.{gen}.json"
             write_json(spec_path, spec)
             log_path = self.run_dir / "logs" / f"{st.name}.{gen}.log"
@@ -453,18 +452,13 @@ class Supervisor:
             profile["stages"][n]["swaps"] = st.swaps
             profile["stages"][n]["ended"] = st.ended
             profile["stages"][n]["trace_drops"] = st.final_status.get("trace_drops", 0)
-        write_json(self.run_dir / "profile.json", profile)
-        write_json(self.run_dir / "trace.json", chrome_trace(spans, self.t0_ns))
         for p in profile["stages"].values():
             total = p["steps"] + p["missed_ticks"]
             p["missed_ticks_pct"] = round(100 * p["missed_ticks"] / total, 3) if p["target_hz"] and total else None
-        metrics_path = self.run_dir / "metrics.json"  # written by a stage that scores episodes
-        metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
-        sim_stage = metrics.pop("sim_stage", None)
-        if sim_stage in profile["stages"]:
-            pct = profile["stages"][sim_stage]["missed_ticks_pct"]
-            metrics["sim_missed_ticks_pct"] = None if pct is None else round(pct / 100, 5)
-        summary = {**metrics, "graph": self.graph_file, "mode": self.graph.clock, "duration_s": round(wall_s, 3),
+        write_json(self.run_dir / "profile.json", profile)
+        write_json(self.run_dir / "trace.json", chrome_trace(spans, self.t0_ns))
+        summary = {**merge_results(self.run_dir), "graph": self.graph_file, "mode": self.graph.clock,
+                   "duration_s": round(wall_s, 3),
                    "startup_s": round(self.startup_s, 3) if self.startup_s is not None else None,
                    "stop_reason": self.stop_reason, "user_error": self.user_error,
                    "supervisor_cpu_pct": round(100 * cpu_s / wall_s, 3) if wall_s > 0 else None,

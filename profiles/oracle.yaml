@@ -16,7 +16,7 @@ channels:
       pose: {dtype: float64, shape: [4]}
   obs:
     kind: slot
-    meta_max: 512
+    meta_max: 1024
     arrays:
       rgb: {dtype: uint8, shape: [120, 160, 3]}
       depth: {dtype: float32, shape: [120, 160]}

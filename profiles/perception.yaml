@@ -1,32 +1,16 @@
-# Perception alongside the oracle driver: the sim renders 320x240 RGB-D at 5 Hz; CenterNet detects
-# on whatever frame is newest when it is free (about 5-10 Hz on 2 cores at its 512x512 input); the
-# mapper folds every frame into the 1000x1000 obstacle map, extracts frontiers and folds each new
-# detection into the object graph. The oracle drives, so perception is measured, not yet used.
+# Perception alongside the oracle driver (profiles/oracle.yaml, extended here): the sim renders
+# 320x240 RGB-D at 5 Hz; CenterNet detects on whatever frame is newest when it is free (about 5-10
+# Hz on 2 cores at its 512x512 input); the mapper folds every frame into the 1000x1000 obstacle map,
+# extracts frontiers and folds each new detection into the object graph. The oracle drives, so
+# perception is measured, not yet used.
 #   python -m pipeline run profiles/perception.yaml --episodes data/objectnav/val_mini/val_mini.json.gz --limit 1
-clock: real
+extends: oracle.yaml
 channels:
-  cmd:
-    kind: slot
-    meta_max: 256
-    arrays:
-      cmd: {dtype: float64, shape: [3]}
-  state:
-    kind: slot
-    meta_max: 512
-    arrays:
-      pose: {dtype: float64, shape: [4]}
   obs:
-    kind: slot
     meta_max: 1024
     arrays:
       rgb: {dtype: uint8, shape: [240, 320, 3]}
       depth: {dtype: float32, shape: [240, 320]}
-      pose: {dtype: float64, shape: [4]}
-  oracle_path:
-    kind: slot
-    meta_max: 256
-    arrays:
-      path: {dtype: float64, shape: [256, 2]}
   detections:
     kind: slot
     meta_max: 2048
@@ -53,18 +37,7 @@ channels:
     meta_max: 65536
 stages:
   sim:
-    impl: stages.sim.stage:SimStage
-    rate_hz: 30
-    budget_ms: 30
-    reads: [cmd]
-    writes: [state, obs, oracle_path]
-    params: {width: 320, height: 240, camera_hz: 5, agent: oracle}
-  oracle:
-    impl: stages.oracle.stage:OracleStage
-    trigger: state
-    budget_ms: 10
-    reads: [state, oracle_path]
-    writes: [cmd]
+    params: {width: 320, height: 240, camera_hz: 5}
   detect:
     impl: stages.detect.stage:DetectStage
     trigger: obs

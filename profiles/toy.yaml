@@ -27,15 +27,15 @@ stages:
     writes: [frames]
   relay:
     impl: stages.toy:PassThrough
-    trigger: frames
+    trigger: in
     budget_ms: 5
-    reads: [frames]
-    writes: [relayed]
+    reads: {in: frames}
+    writes: {out: relayed}
   detector:
     impl: stages.toy:Slow
     rate_hz: 5
     budget_ms: 150
-    reads: [relayed]
-    writes: [detections]
+    reads: {in: relayed}
+    writes: {out: detections}
     params: {work_ms: 120, mode: sleep}
     restart: {policy: on-failure, max: 3, backoff_s: 0.5}

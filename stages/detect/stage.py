@@ -11,11 +11,12 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, Field
 
 from pipeline.errors import UserError
-from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext
-from shm import MessageSpec
+from pipeline.ports import Port
+from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext, StageParams
+from stages.common import messages as m
 from stages.detect.assets import centernet_model_json
 from stages.detect.base import Detections, Detector, FrameInput
 from stages.detect.masks import box_mask, floor_pixels
@@ -23,8 +24,7 @@ from stages.detect.semantic import SemanticParams
 from stages.detect.vocab import default_embedder, match_labels, phrases
 
 
-class DetectParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class DetectParams(StageParams):
     backend: Literal["centernet", "owlv2", "semantic"] = "centernet"
     threshold: float | None = Field(default=None, ge=0, le=1)  # None: the backend's own
     owlv2_dir: str | None = None
@@ -51,35 +51,20 @@ def make_detector(p: DetectParams, threads: int = 1) -> Detector:
     return det
 
 
-def detections_spec_check(spec: MessageSpec, frame_shape: tuple[int, int] | None = None) -> int:
-    """The channel's capacity (max detections per frame); ValueError if its arrays are wrong."""
-    arrays = {a.name: a for a in spec.arrays}
-    need = {"boxes": "<f4", "scores": "<f4", "masks": "|b1", "depth": "<f4", "pose": "<f8"}
-    bad = [n for n, dt in need.items() if n not in arrays or arrays[n].dtype != dt]
-    if bad:
-        raise ValueError(f"channel 'detections' needs boxes f4[K,4], scores f4[K], masks bool[K,H,W], depth f4[H,W], "
-                         f"pose f8[4]; wrong or missing: {bad}")
-    k = arrays["boxes"].shape[0]
-    if arrays["boxes"].shape != (k, 4) or arrays["scores"].shape != (k,) or arrays["masks"].shape[0] != k:
-        raise ValueError("channel 'detections': boxes, scores and masks must agree on K")
-    if frame_shape is not None and (arrays["masks"].shape[1:] != frame_shape or arrays["depth"].shape != frame_shape):
-        raise ValueError(f"channel 'detections': masks and depth must be {list(frame_shape)} like obs depth")
-    return k
-
-
 class DetectStage(Stage):
     Params = DetectParams
 
+    reads = {"obs": m.OBS}
+    writes = {"detections": m.DETECTIONS}
+
     @classmethod
-    def check_channels(cls, reads: dict[str, MessageSpec], writes: dict[str, MessageSpec], params: BaseModel) -> None:
-        if "obs" not in reads or "detections" not in writes:
-            raise ValueError("DetectStage reads obs and writes detections")
-        obs = {a.name: a for a in reads["obs"].arrays}
-        if not {"rgb", "depth", "pose"} <= set(obs):
-            raise ValueError("DetectStage: channel 'obs' must hold rgb, depth and pose")
-        detections_spec_check(writes["detections"], obs["depth"].shape)
-        if params.backend == "semantic" and "instance" not in obs:
-            raise ValueError("DetectStage: backend 'semantic' needs obs instance and category masks")
+    def ports(cls, params: BaseModel) -> tuple[dict[str, Port], dict[str, Port]]:
+        if params.backend == "semantic":  # the stand-in reads the answer key
+            return {"obs": m.OBS.requiring("masks")}, cls.writes
+        return cls.reads, cls.writes
+
+    @classmethod
+    def check(cls, params: BaseModel) -> None:
         try:  # refuse missing weights before anything starts
             if params.backend == "owlv2":
                 from stages.detect.owlv2 import model_dir
@@ -91,15 +76,13 @@ class DetectStage(Stage):
             raise ValueError(str(exc)) from None
 
     def setup(self, ctx: StageContext) -> None:
-        super().setup(ctx)
         self.p: DetectParams = ctx.params
-        self.capacity = detections_spec_check(ctx.writes["detections"])
+        self.capacity = ctx.dims["K"]
         self.detector = make_detector(self.p, ctx.threads)
         if self.detector.name != "owlv2":  # the label matcher's model loads now, not on the clock
             default_embedder()(list(self.detector.vocabulary))
-        obs = {a.name: a.shape for a in ctx.reads["obs"].arrays}
         if self.detector.name == "centernet":  # the first run of a graph costs seconds: not on the clock
-            self.detector.detect(FrameInput(np.zeros(obs["rgb"], np.uint8)))
+            self.detector.detect(FrameInput(np.zeros((ctx.dims["H"], ctx.dims["W"], 3), np.uint8)))
         self.episode: int | None = None
         self.target_labels: tuple[str, ...] = ()
 
@@ -108,28 +91,33 @@ class DetectStage(Stage):
             self.detector.set_queries(phrases(category))
             self.target_labels = self.detector.vocabulary
             return
-        m = match_labels(category, self.detector.vocabulary, threshold=self.p.match_threshold)
-        self.target_labels = m.labels
-        if not m.matched:
-            best = max(m.similarity, key=m.similarity.get) if m.similarity else None
+        match = match_labels(category, self.detector.vocabulary, threshold=self.p.match_threshold)
+        self.target_labels = match.labels
+        if not match.matched:
+            sim = match.similarity
+            best = max(sim, key=sim.get) if sim else None
             self.ctx.log.warning("target %r matches no label of detector %s (closest: %r at %.2f)", category,
-                                 self.detector.name, best, m.similarity.get(best, 0.0) if best else 0.0)
+                                 self.detector.name, best, sim.get(best, 0.0) if best else 0.0)
 
     def step(self, inputs: Inputs) -> Outputs | None:
-        obs = inputs.get("obs")
-        if obs is None or obs.meta.get("done"):
+        obs = inputs["obs"]
+        if obs is None or obs.meta.done:
             return None
-        if obs.meta["index"] != self.episode:
-            self.episode = obs.meta["index"]
-            self._new_episode(obs.meta["category"])
+        meta: m.ObsMeta = obs.meta
+        if meta.index != self.episode:
+            self.episode = meta.index
+            self._new_episode(meta.category)
         a = obs.arrays
         frame = FrameInput(np.asarray(a["rgb"]), np.asarray(a["depth"]), a.get("instance"), a.get("category"))
         det = self.detector.detect(frame)
         det = det.select(np.argsort(-det.scores)[: self.capacity])
-        arrays = self.pack(det, frame, np.asarray(a["pose"], np.float64), obs.meta.get("camera", {}))
-        return {"detections": Out(arrays, self.meta(det, obs.meta))}
+        arrays = self.pack(det, frame, np.asarray(a["pose"], np.float64), meta.camera)
+        out = m.DetectionsMeta(n=len(det), labels=list(det.labels), index=meta.index, episode=meta.episode,
+                               category=meta.category, target_labels=list(self.target_labels), camera=meta.camera)
+        return {"detections": Out(arrays, out)}
 
-    def pack(self, det: Detections, frame: FrameInput, pose: np.ndarray, camera: dict) -> dict[str, np.ndarray]:
+    def pack(self, det: Detections, frame: FrameInput, pose: np.ndarray,
+             camera: m.CameraMeta) -> dict[str, np.ndarray]:
         assert frame.depth is not None
         k = self.capacity
         h, w = frame.depth.shape
@@ -139,23 +127,17 @@ class DetectStage(Stage):
         n = len(det)
         boxes[:n], scores[:n] = det.boxes, det.scores
         if self.p.masks and n:
-            floor = floor_pixels(frame.depth, camera["hfov_deg"], camera["height"], float(pose[3])) \
-                if camera else None
+            floor = floor_pixels(frame.depth, camera.hfov_deg, camera.height, float(pose[3]))
             for i in range(n):
                 # near-clip pixels stay in (measured: excluding them lowers the IoU, 0.74 -> 0.73);
                 # back-projection drops them anyway
-                masks[i] = box_mask(frame.depth, det.boxes[i], max_depth=camera.get("max_depth"), floor=floor)
+                masks[i] = box_mask(frame.depth, det.boxes[i], max_depth=camera.max_depth, floor=floor)
         else:
             for i in range(n):
                 x1, y1, x2, y2 = (round(float(v)) for v in det.boxes[i])
                 masks[i, max(0, y1):max(0, y2), max(0, x1):max(0, x2)] = True
         return {"boxes": boxes, "scores": scores, "masks": masks, "depth": frame.depth,  # copied once, by publishing
                 "pose": pose}
-
-    def meta(self, det: Detections, obs_meta: dict) -> dict:
-        return {"n": len(det), "labels": det.labels, "index": obs_meta["index"], "episode": obs_meta["episode"],
-                "category": obs_meta["category"], "target_labels": list(self.target_labels),
-                "camera": obs_meta.get("camera", {})}
 
     def teardown(self) -> None:
         self.detector = None  # type: ignore[assignment]

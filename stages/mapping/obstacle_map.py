@@ -1,6 +1,6 @@
 """A VLFM-style top-down obstacle map with navigable and explored layers, updated from depth frames.
 
-Axis convention (same as stages.sim.navgrid): rows grow with world +z, columns with world +x. Pixel
+Axis convention (same as stages.common.navgrid): rows grow with world +z, columns with world +x. Pixel
 (r, c) covers world x in [ox + (c - c0) / ppm, ox + (c - c0 + 1) / ppm) and the like for z, where
 (c0, r0) = (size // 2, size // 2) is the pixel whose corner sits at the map origin `origin_xz`
 (world (0, 0) by default), ppm = px_per_m. The map is 1000 x 1000 px at 20 px/m (50 m x 50 m).

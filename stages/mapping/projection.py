@@ -11,10 +11,7 @@ import math
 
 import numpy as np
 
-
-def intrinsics(width: int, height: int, hfov_deg: float) -> tuple[float, float, float]:
-    """(f, cx, cy) of a square-pixel pinhole camera with the given horizontal field of view."""
-    return (width / 2) / math.tan(math.radians(hfov_deg) / 2), width / 2, height / 2
+from stages.common.camera import intrinsics
 
 
 def camera_rotation(yaw: float, pitch: float) -> np.ndarray:

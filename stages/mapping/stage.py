@@ -16,83 +16,67 @@ import json
 import cv2
 import msgpack
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
-from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext
-from shm import Message, MessageSpec
+from pipeline.stage import Inputs, Out, Outputs, Received, Stage, StageContext, StageParams
+from stages.common import messages as m
 from stages.mapping.frontiers import extract_frontiers
 from stages.mapping.object_graph import GraphConfig, ObjectGraph
 from stages.mapping.obstacle_map import MapConfig, ObstacleMap
 from stages.mapping.projection import back_project
 
 
-class MapperParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class MapperParams(StageParams):
     px_per_m: float = Field(default=20.0, gt=0)
     max_points: int = Field(default=3000, ge=100)  # per detection mask, subsampled for the graph
-
-
-def _arrays(spec: MessageSpec) -> dict[str, tuple[str, tuple[int, ...]]]:
-    return {a.name: (a.dtype, a.shape) for a in spec.arrays}
 
 
 class MapperStage(Stage):
     Params = MapperParams
 
-    @classmethod
-    def check_channels(cls, reads: dict[str, MessageSpec], writes: dict[str, MessageSpec], params: BaseModel) -> None:
-        if "obs" not in reads or not {"map", "frontiers", "objects"} <= set(writes):
-            raise ValueError("MapperStage reads obs (and detections) and writes map, frontiers, objects")
-        m = _arrays(writes["map"])
-        size = m.get("obstacles", ("", (0,)))[1]
-        if len(size) != 2 or size[0] != size[1] or any(m.get(n) != ("|b1", size) for n in
-                                                       ("obstacles", "explored", "navigable")):
-            raise ValueError("channel 'map' must hold obstacles, explored, navigable: bool[S, S], one size")
-        f = _arrays(writes["frontiers"])
-        if "waypoints" not in f or f["waypoints"][0] != "<f8" or len(f["waypoints"][1]) != 2 \
-                or f["waypoints"][1][1] != 2:
-            raise ValueError("channel 'frontiers' must hold waypoints: float64[F, 2]")
+    reads = {"obs": m.OBS.only("depth", "pose"), "detections": m.DETECTIONS.optional()}
+    writes = {"map": m.MAP, "frontiers": m.FRONTIERS, "objects": m.OBJECTS}
 
     def setup(self, ctx: StageContext) -> None:
-        super().setup(ctx)
         cv2.setNumThreads(max(1, ctx.threads))  # OpenCV's own pool fights the other stages otherwise
         self.p: MapperParams = ctx.params
-        size = _arrays(ctx.writes["map"])["obstacles"][1][0]
-        self.cfg = MapConfig(size_px=size, px_per_m=self.p.px_per_m)
-        self.capacity = _arrays(ctx.writes["frontiers"])["waypoints"][1][0]
+        self.cfg = MapConfig(size_px=ctx.dims["S"], px_per_m=self.p.px_per_m)
+        self.capacity = ctx.dims["F"]
         self.episode: int | None = None
         self.episode_id = ""
         self.last_detections = -1
         self.rng = np.random.default_rng(0)
 
-    def _reset(self, index: int, episode: str, pose: np.ndarray, cam: dict) -> None:
+    def _reset(self, index: int, episode: str, pose: np.ndarray, cam: m.CameraMeta) -> None:
         """Empty maps centred on the episode's first pose (as VLFM's: the start is the map centre)."""
         self._dump()
         self.episode, self.episode_id = index, episode
         self.map = ObstacleMap(dataclasses.replace(self.cfg, origin_xz=(float(pose[0]), float(pose[1]))))
-        self.graph = ObjectGraph(GraphConfig(max_depth=cam["max_depth"], camera_height=cam["height"]))
+        self.graph = ObjectGraph(GraphConfig(max_depth=cam.max_depth, camera_height=cam.height))
         self.last_detections = -1
+        self.detection_messages = 0
         self.off_map = False
 
     def step(self, inputs: Inputs) -> Outputs | None:
-        obs = inputs.get("obs")
-        if obs is None or obs.meta.get("done"):
+        obs = inputs["obs"]
+        if obs is None or obs.meta.done:
             return None
+        meta: m.ObsMeta = obs.meta
         pose = np.asarray(obs.arrays["pose"], np.float64)
-        cam = obs.meta["camera"]
-        if obs.meta["index"] != self.episode:
-            self._reset(obs.meta["index"], obs.meta["episode"], pose, cam)
+        cam = meta.camera
+        if meta.index != self.episode:
+            self._reset(meta.index, meta.episode, pose, cam)
         try:
-            self.map.update(np.asarray(obs.arrays["depth"]), pose, cam["hfov_deg"], cam["height"],
-                            cam["min_depth"], cam["max_depth"], cam.get("floor_y", 0.0))
+            self.map.update(np.asarray(obs.arrays["depth"]), pose, cam.hfov_deg, cam.height, cam.min_depth,
+                            cam.max_depth, cam.floor_y)
         except ValueError as exc:  # the robot left the map: keep what it has, say so once
             if not self.off_map:
                 self.ctx.log.warning("episode %s: %s; the map stops growing", self.episode_id, exc)
                 self.off_map = True
-        dets = inputs.get("detections")  # a Message, or a Borrowed with `inputs: borrow`
-        if dets is not None and not isinstance(dets, list) and dets.frame_id != self.last_detections \
-                and dets.meta.get("index") == self.episode:
+        dets = inputs.get("detections")  # an optional port
+        if dets is not None and dets.frame_id != self.last_detections and dets.meta.index == self.episode:
             self.last_detections = dets.frame_id
+            self.detection_messages += 1
             self.fold_detections(dets)
         cfg = self.map.cfg
         fronts = extract_frontiers(self.map.explored, self.map.obstacles, cfg, navigable=self.map.navigable,
@@ -103,14 +87,14 @@ class MapperStage(Stage):
         for i, f in enumerate(fronts[: self.capacity]):
             wp[i] = f.waypoint_xz if f.waypoint_xz is not None else cfg.px_to_world(*f.waypoint_px)
             lengths.append(round(f.length_px / cfg.px_per_m, 2))
-        meta = {"index": self.episode, "episode": obs.meta["episode"]}
-        map_meta = {**meta, "origin_xz": list(cfg.origin_xz), "px_per_m": cfg.px_per_m}
+        tag = {"index": meta.index, "episode": meta.episode}
         return {
             "map": Out({"obstacles": self.map.obstacles, "explored": self.map.explored,
-                        "navigable": self.map.navigable}, map_meta),
-            "frontiers": Out({"waypoints": wp}, {**meta, "n": len(lengths), "lengths_m": lengths,
-                                                 "total": len(fronts)}),
-            "objects": Out({}, {**meta, **self._objects_meta(pose)}),
+                        "navigable": self.map.navigable},
+                       m.MapMeta(**tag, origin_xz=cfg.origin_xz, px_per_m=cfg.px_per_m)),
+            "frontiers": Out({"waypoints": wp}, m.FrontiersMeta(**tag, n=len(lengths), lengths_m=lengths,
+                                                                total=len(fronts))),
+            "objects": Out({}, m.ObjectsMeta(**tag, **self._objects_meta(pose))),
         }
 
     def _objects_meta(self, pose: np.ndarray) -> dict:
@@ -128,28 +112,29 @@ class MapperStage(Stage):
             return
         with open(self.ctx.run_dir / "objects.jsonl", "a") as f:
             f.write(json.dumps({"index": self.episode, "episode": self.episode_id,
+                                "detection_messages": self.detection_messages,
                                 "objects": self.graph.to_message()}) + "\n")
 
     def teardown(self) -> None:
         self._dump()
         self.episode = None
 
-    def fold_detections(self, dets: Message) -> None:
+    def fold_detections(self, dets: Received) -> None:
         """Back-project each detection's mask with the depth and pose it was detected on."""
-        cam = dets.meta["camera"]
+        cam: m.CameraMeta = dets.meta.camera
         depth = np.asarray(dets.arrays["depth"])
         pose = np.asarray(dets.arrays["pose"], np.float64)
         h, w = depth.shape
-        floor_y = cam.get("floor_y", 0.0)
-        for i, label in enumerate(dets.meta["labels"]):
+        floor_y = cam.floor_y
+        for i, label in enumerate(dets.meta.labels[: dets.meta.n]):
             mask = np.asarray(dets.arrays["masks"][i])
             if not mask.any():
                 continue
             x1, y1, x2, y2 = (float(v) for v in dets.arrays["boxes"][i])
-            pts = back_project(depth, cam["hfov_deg"], (pose[0], floor_y + cam["height"], pose[1]), pose[2], pose[3],
-                               mask=mask, min_depth=cam["min_depth"], max_depth=cam["max_depth"])
+            pts = back_project(depth, cam.hfov_deg, (pose[0], floor_y + cam.height, pose[1]), pose[2], pose[3],
+                               mask=mask, min_depth=cam.min_depth, max_depth=cam.max_depth)
             if len(pts) > self.p.max_points:
                 pts = pts[self.rng.choice(len(pts), self.p.max_points, replace=False)]
             edge = x1 <= 1 or y1 <= 1 or x2 >= w - 1 or y2 >= h - 1  # VLFM: cut off by the frame
             self.graph.add_detection(label, float(dets.arrays["scores"][i]), pts, dets.frame_id, pose,
-                                     provisional=edge, camera_y=floor_y + cam["height"], floor_y=floor_y)
+                                     provisional=edge, camera_y=floor_y + cam.height, floor_y=floor_y)

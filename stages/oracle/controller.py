@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from stages.sim.kinematics import DT, Command, Pose, heading_to, wrap
+from stages.common.robot import DT, Command, Pose, heading_to, wrap
 
 ARRIVED_M = 0.005  # a waypoint is reached within this distance
 ALIGNED_RAD = math.radians(0.25)

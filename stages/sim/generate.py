@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import UserError
+from stages.common.navgrid import NavGrid
 from stages.sim.assets.catalogue import load_catalogue
 from stages.sim.episodes import Episode, Goal, ViewPoint, write_split, yaw_quaternion
-from stages.sim.navgrid import NavGrid
 from stages.sim.scene import Scene, SceneObject
 from stages.sim.scenes import load_scene, navgrid_of, scene_id_for
 

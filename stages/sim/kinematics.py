@@ -8,45 +8,14 @@ its segment (no sliding along the wall) and flagged as a collision.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
-from stages.sim.navgrid import NavGrid
+from stages.common.navgrid import NavGrid
+from stages.common.robot import DT, IDLE, Command, Pose, forward, heading_to, wrap
 
-DT = 1.0 / 30.0
+__all__ = ["DT", "IDLE", "PITCH_LIMITS", "Command", "Pose", "forward", "heading_to", "step", "wrap"]
+
 PITCH_LIMITS = (-math.radians(60), math.radians(60))
-
-
-@dataclass(frozen=True)
-class Pose:
-    x: float
-    z: float
-    yaw: float = 0.0  # radians, 0 faces -z, positive turns left
-    pitch: float = 0.0  # camera pitch, radians, positive looks up
-
-
-@dataclass(frozen=True)
-class Command:
-    v: float = 0.0  # m/s forward
-    w: float = 0.0  # rad/s, positive turns left
-    pitch_rate: float = 0.0  # rad/s, positive tilts the camera up
-
-
-IDLE = Command()
-
-
-def forward(yaw: float) -> tuple[float, float]:
-    """Unit (dx, dz) the agent faces at `yaw`."""
-    return -math.sin(yaw), -math.cos(yaw)
-
-
-def heading_to(dx: float, dz: float) -> float:
-    """The yaw that faces along (dx, dz)."""
-    return math.atan2(-dx, -dz)
-
-
-def wrap(a: float) -> float:
-    """Angle in (-pi, pi]."""
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 def step(pose: Pose, cmd: Command, grid: NavGrid, dt: float = DT) -> tuple[Pose, bool, float]:

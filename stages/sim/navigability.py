@@ -15,7 +15,7 @@ import numpy as np
 import open3d as o3d
 import skfmm
 
-from stages.sim.navgrid import RESOLUTION_M, NavGrid
+from stages.common.navgrid import RESOLUTION_M, NavGrid
 
 FLOOR_TOLERANCE_M = 0.05
 

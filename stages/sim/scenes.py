@@ -8,8 +8,8 @@ import re
 from pathlib import Path
 
 from pipeline.errors import UserError
+from stages.common.navgrid import NavGrid
 from stages.sim.assets.catalogue import Model, load_catalogue
-from stages.sim.navgrid import NavGrid
 from stages.sim.navigability import free_space
 from stages.sim.scene import Scene
 from stages.sim.scenegen import generate_scene

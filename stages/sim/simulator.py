@@ -7,36 +7,29 @@ either the agent's velocity command or the next command of a held discrete-actio
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import numpy as np
 
 from pipeline.errors import UserError
+from stages.common.navgrid import NavGrid
+from stages.common.robot import RobotLimits
 from stages.sim.assets.catalogue import categorise
 from stages.sim.episodes import Episode
 from stages.sim.kinematics import DT, Command, Pose, step
 from stages.sim.metrics import EpisodeMetrics, score_episode, t_star_turn_aware
-from stages.sim.navgrid import NavGrid
 from stages.sim.render import CameraConfig, Frame, Renderer
 from stages.sim.scene import CATEGORY_ID, Scene
 
 EPISODE_LIMIT_S = 500.0
-
-
-@dataclass(frozen=True)
-class RobotLimits:
-    v_max: float = 0.25  # m/s, the speed of MoveForward
-    w_max: float = math.radians(30)  # rad/s, the rate of TurnLeft/Right
-    success_distance: float = 0.1  # HM3D-v1
+DEFAULT_LIMITS = RobotLimits()
 
 
 class Simulator:
-    def __init__(self, scene: Scene, grid: NavGrid, camera: CameraConfig, limits: RobotLimits = RobotLimits(),
-                 threads: int = 0):
+    def __init__(self, scene: Scene, grid: NavGrid, camera: CameraConfig, limits: RobotLimits = DEFAULT_LIMITS,
+                 threads: int = 0, success_distance: float = 0.1):
         self.scene = scene
         self.grid = grid
         self.limits = limits
+        self.success_distance = success_distance  # HM3D-v1's 0.1 m by default
         self.renderer = Renderer(scene, camera, threads)
         self.episode: Episode | None = None
 
@@ -109,7 +102,7 @@ class Simulator:
         dtg = self.dtg()
         return score_episode(episode_id=e.episode_id, scene_id=e.scene_id, object_category=e.object_category,
                              called_stop=self.called_stop, dtg_m=dtg if np.isfinite(dtg) else 1e9,
-                             success_distance=self.limits.success_distance, d0=self.d0, path_m=self.path_m,
+                             success_distance=self.success_distance, d0=self.d0, path_m=self.path_m,
                              completion_s=completion_s, collisions=self.collisions,
                              t_star_turn_aware_s=self.t_star_turn, idle_s=round(self.idle_s, 3),
                              drive_s=round(self.drive_s, 3), turn_s=round(self.turn_s, 3))

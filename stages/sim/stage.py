@@ -5,8 +5,9 @@ stays active until a newer arrives; commands computed from an older state than t
 are dropped, by step id) and publishes the state; RGB-D is rendered and published at `camera_hz`.
 `sync`: the world waits: a tick without a new command does nothing; a new command is applied for
 one step (velocities) or to its end (a discrete action), then the state and a fresh frame go out.
-Each finished episode is one line of `episodes.jsonl` in the run folder; after the last, the
-aggregate goes to `metrics.json` and the stage ends the run.
+Each finished episode is one line of `episodes.jsonl` in the run folder, and the aggregate so far
+(with the sim's own missed ticks) goes out through the results hook; after the last episode the
+stage ends the run.
 """
 
 from __future__ import annotations
@@ -14,30 +15,32 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, Field
 
 from pipeline.errors import UserError
-from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext
-from shm import MessageSpec
+from pipeline.stage import Column, Inputs, Out, Outputs, Received, Stage, StageContext, StageParams
+from stages.common import messages as m
+from stages.common.robot import RobotLimits
 from stages.sim.actions import Action, Primitive
 from stages.sim.episodes import Episode, read_episodes
 from stages.sim.kinematics import DT, Command
 from stages.sim.metrics import EpisodeMetrics, aggregate
 from stages.sim.render import CameraConfig
 from stages.sim.scenes import cached_scene, navgrid_of
-from stages.sim.simulator import RobotLimits, Simulator
+from stages.sim.simulator import Simulator
 
-PATH_POINTS = 256
 MAX_CATCH_UP = 30  # steps a late tick may integrate to catch up with the wall clock (1 s)
+BEHIND_WARN = 0.01  # a real run whose sim missed more of its ticks than this says so
+COLUMNS = [Column("episodes", "episodes", "d"), Column("success_rate", "SR", ".3f"), Column("spl", "SPL", ".3f"),
+           Column("dtg_m", "DTG m", ".2f"), Column("sct", "SCT", ".3f"),
+           Column("sct_turn_aware", "SCT turn-aware", ".3f"), Column("sim_missed_ticks_pct", "sim missed ticks", ".2%")]
 
 
-class SimParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    episodes: str = ""  # overridden by `run --episodes`
-    limit: int | None = Field(default=None, ge=1)
+class SimParams(StageParams):
+    episodes: str = ""  # the episode file (`run --episodes FILE` sets it)
+    limit: int | None = Field(default=None, ge=1)  # at most this many episodes (`run --limit N`)
     width: int = Field(default=640, ge=8)
     height: int = Field(default=480, ge=8)
     hfov_deg: float = Field(default=79.0, gt=0, lt=180)
@@ -46,51 +49,38 @@ class SimParams(BaseModel):
     max_depth: float = 5.0
     camera_hz: float = Field(default=10.0, gt=0, le=30)
     success_distance: float = Field(default=0.1, gt=0)
-    agent: str = "unknown"  # recorded in metrics.json
+    agent: str = "unknown"  # recorded in the results
 
 
 class SimStage(Stage):
     """Reads `cmd`; writes `state` (every tick), `obs` (RGB-D at camera_hz), `oracle_path` (privileged)."""
 
     Params = SimParams
+    reads = {"cmd": m.CMD}
+    writes = {"state": m.STATE, "obs": m.OBS, "oracle_path": m.ORACLE_PATH.optional()}
 
     @classmethod
-    def check_channels(cls, reads: dict[str, MessageSpec], writes: dict[str, MessageSpec], params: BaseModel) -> None:
-        missing = {"cmd"} - set(reads) | ({"state", "obs"} - set(writes))
-        if missing:
-            raise ValueError(f"SimStage needs channels {sorted(missing)} (reads cmd; writes state, obs)")
-        if "oracle_path" in writes and [(a.name, a.shape) for a in writes["oracle_path"].arrays] != [
-                ("path", (PATH_POINTS, 2))]:
-            raise ValueError(f"channel 'oracle_path' must hold path: float64[{PATH_POINTS}, 2]")
-        obs = {a.name: a for a in writes["obs"].arrays}
-        p = params
-        want = {"rgb": ("|u1", (p.height, p.width, 3)), "depth": ("<f4", (p.height, p.width))}
-        for name in ("instance", "category"):  # optional: the answer key, for the `semantic` stand-in
-            if name in obs:
-                want[name] = ("<i4", (p.height, p.width))
-        if ("instance" in obs) != ("category" in obs):
-            raise ValueError("channel 'obs' must hold both instance and category masks, or neither")
-        for name, (dtype, shape) in want.items():
-            if name not in obs or (obs[name].dtype, obs[name].shape) != (dtype, shape):
-                raise ValueError(f"channel 'obs' must hold {name}: {dtype}{list(shape)} for a {p.width}x{p.height} "
-                                 "camera")
+    def dims(cls, params: BaseModel) -> dict[str, int]:
+        return {"H": params.height, "W": params.width}
 
     def setup(self, ctx: StageContext) -> None:
-        super().setup(ctx)
         p = ctx.params
-        path = ctx.run_args.get("episodes") or p.episodes
-        if not path:
-            raise UserError("SimStage: no episodes (give `run --episodes FILE` or params.episodes)")
-        self.episodes: list[Episode] = read_episodes(path)
-        limit = ctx.run_args.get("limit") or p.limit
-        if limit:
-            self.episodes = self.episodes[:limit]
+        if not p.episodes:
+            raise UserError(f"stage {ctx.name}: no episodes (give `run --episodes FILE` or "
+                            f"--set stages.{ctx.name}.params.episodes=FILE)")
+        self.episodes: list[Episode] = read_episodes(p.episodes)
+        if p.limit:
+            self.episodes = self.episodes[: p.limit]
         if not self.episodes:
-            raise UserError(f"{path}: no episodes")
+            raise UserError(f"{p.episodes}: no episodes")
         self.camera = CameraConfig(p.width, p.height, p.hfov_deg, p.camera_height, p.min_depth, p.max_depth)
-        self.limits = RobotLimits(success_distance=p.success_distance)
+        self.limits = RobotLimits()
+        self.limits_meta = m.LimitsMeta(v_max=self.limits.v_max, w_max=self.limits.w_max, radius=self.limits.radius)
+        self.camera_meta = m.CameraMeta(hfov_deg=p.hfov_deg, height=p.camera_height, min_depth=p.min_depth,
+                                        max_depth=p.max_depth)
+        self.path_points = ctx.dims.get("P", 0) if "oracle_path" in ctx.channels else 0
         self.sync = ctx.clock == "sync"
-        self.masks = any(a.name == "instance" for a in ctx.writes["obs"].arrays)
+        self.masks = ctx.carries("obs", "instance")
         if ctx.rate_hz != 30:
             raise UserError(f"stage {ctx.name}: rate_hz must be 30 (the world steps at 1/30 s), got {ctx.rate_hz}")
         self.render_every = max(1, round(30.0 / p.camera_hz))
@@ -105,7 +95,8 @@ class SimStage(Stage):
             key = self._key(e)
             if key not in self.sims:
                 scene = dataclasses.replace(cached_scene(e.scene_id), floor_y=key[1])
-                self.sims[key] = Simulator(scene, navgrid_of(scene), self.camera, self.limits, threads=ctx.threads)
+                self.sims[key] = Simulator(scene, navgrid_of(scene, self.limits.radius), self.camera, self.limits,
+                                           threads=ctx.threads, success_distance=p.success_distance)
             self.sims[key].check(e)  # refuse a bad episode now, not halfway through the run
         self._next_episode()
 
@@ -128,40 +119,45 @@ class SimStage(Stage):
 
     def _end_episode(self) -> None:
         completion = self.sim.sim_time if self.sync else time.monotonic() - (self.wall0 or time.monotonic())
-        m = self.sim.score(completion)
-        self.results.append(m)
+        metrics = self.sim.score(completion)
+        self.results.append(metrics)
         run_dir = self.ctx.run_dir
         if run_dir is not None:
             with open(run_dir / "episodes.jsonl", "a") as f:
-                f.write(json.dumps(m.to_json()) + "\n")
+                f.write(json.dumps(metrics.to_json()) + "\n")
+        self._write_results()
         if self.index + 1 >= len(self.episodes):
-            if run_dir is not None:
-                doc = {"agent": self.ctx.params.agent, "sim_stage": self.ctx.name, **aggregate(self.results)}
-                tmp = run_dir / ".metrics.json.tmp"
-                tmp.write_text(json.dumps(doc, indent=1))
-                tmp.replace(run_dir / "metrics.json")
             self.ctx.finish(f"{len(self.results)} episodes done")
         else:
             self._next_episode()
 
-    def _take_command(self, msg: Any) -> bool:
+    def _write_results(self) -> None:
+        """The aggregate so far, with the sim's missed ticks (its world ran slower than 30 Hz by that much)."""
+        loop = self.ctx.loop_stats()
+        total = loop["steps"] + loop["missed_ticks"]
+        behind = round(loop["missed_ticks"] / total, 5) if total and not self.sync else None
+        warnings = []
+        if behind is not None and behind > BEHIND_WARN:
+            warnings.append(f"the simulator fell behind: it missed {behind:.1%} of its 30 Hz ticks, so the agent "
+                            "was scored against a slower world than the benchmark's")
+        self.ctx.write_results({"agent": self.ctx.params.agent, **aggregate(self.results),
+                                "sim_missed_ticks_pct": behind}, COLUMNS, warnings)
+
+    def _take_command(self, msg: Received | None) -> bool:
         """Adopt the newest command if it is newer than the last applied; True if it was.
 
-        Velocities are clamped to the robot's limits (t* assumes them); a non-finite command or an
-        unknown action is ignored with a warning rather than trusted.
+        Velocities are clamped to the robot's limits (t* assumes them); a non-finite command is
+        ignored with a warning rather than trusted (a malformed meta never reaches here: the runner
+        skips it).
         """
-        if msg is None or not isinstance(msg.meta, dict):
+        if msg is None:
             return False
-        step = int(msg.meta.get("step", -1))
-        if msg.meta.get("index") != self.index or step <= self.last_cmd_step:
+        cmd: m.CmdMeta = msg.meta
+        if cmd.index != self.index or cmd.step <= self.last_cmd_step:
             return False  # stale: computed from an older state, or for another episode
-        self.last_cmd_step = step
-        action = msg.meta.get("action")
-        if action is not None:
-            if action not in Action.__members__:
-                self.ctx.log.warning("ignoring unknown action %r", action)
-                return False
-            act = Action[action]
+        self.last_cmd_step = cmd.step
+        if cmd.action is not None:
+            act = Action[cmd.action]
             self.command = Command()
             if act is Action.STOP:
                 self.sim.stop()
@@ -193,7 +189,7 @@ class SimStage(Stage):
         self._moved = self.sim.path_m - before
 
     def step(self, inputs: Inputs) -> Outputs | None:
-        new = self._take_command(inputs.get("cmd"))
+        new = self._take_command(inputs["cmd"])
         if self.sync:
             if not new and not self.fresh:
                 return None  # the world waits for the agent
@@ -225,29 +221,29 @@ class SimStage(Stage):
 
     def _outputs(self, render: bool) -> Outputs:
         s, e = self.sim, self.sim.episode
-        meta = {"step": self.step_id, "index": self.index, "episode": e.episode_id, "scene": e.scene_id,
-                "category": e.object_category, "sim_time": round(s.sim_time, 4), "done": s.done,
-                "cmd_step": self.last_cmd_step, "collided": self.collided}
+        state = m.StateMeta(step=self.step_id, index=self.index, episode=e.episode_id, scene=e.scene_id,
+                            category=e.object_category, sim_time=round(s.sim_time, 4), done=s.done,
+                            cmd_step=self.last_cmd_step, collided=self.collided, limits=self.limits_meta)
         pose = np.array([s.pose.x, s.pose.z, s.pose.yaw, s.pose.pitch])
         out: Outputs = {}
-        if self.publish_path and "oracle_path" in self.ctx.writes:  # first: a reader woken by the state
-            path = np.zeros((PATH_POINTS, 2))                       # must find this episode's path
+        if self.publish_path and self.path_points:  # first: a reader woken by the state must find this
+            path = np.zeros((self.path_points, 2))  # episode's path
             pts = list(s.shortest) or [(s.pose.x, s.pose.z)]
-            if len(pts) > PATH_POINTS:  # thinning a taut path would cut its corners: refuse instead
+            if len(pts) > self.path_points:  # thinning a taut path would cut its corners: refuse instead
                 raise UserError(f"episode {e.episode_id}: its shortest path has {len(pts)} corners, more than "
-                                f"the {PATH_POINTS} the oracle_path channel holds")
+                                f"the {self.path_points} the oracle_path channel holds")
             path[: len(pts)] = np.asarray(pts)
-            out["oracle_path"] = Out({"path": path}, {"index": self.index, "episode": e.episode_id, "n": len(pts)})
+            out["oracle_path"] = Out({"path": path}, m.OraclePathMeta(index=self.index, episode=e.episode_id,
+                                                                      n=len(pts)))
             self.publish_path = False
-        out["state"] = Out({"pose": pose}, meta, sim_time=s.sim_time, frame_id=self.step_id)
+        out["state"] = Out({"pose": pose}, state, sim_time=s.sim_time, frame_id=self.step_id)
         if render:
-            masks = self.masks
-            frame = s.render(masks=masks)
+            frame = s.render(masks=self.masks)
             arrays = {"rgb": frame.rgb, "depth": frame.depth, "pose": pose}
-            if masks:
+            if self.masks:
                 arrays |= {"instance": frame.instance, "category": frame.category}
-            cam = self.camera  # what a perception stage needs to back-project this frame
-            camera = {"hfov_deg": cam.hfov_deg, "height": cam.camera_height, "min_depth": cam.min_depth,
-                      "max_depth": cam.max_depth, "floor_y": float(s.scene.floor_y)}
-            out["obs"] = Out(arrays, {**meta, "camera": camera}, sim_time=s.sim_time, frame_id=self.step_id)
+            # the camera is what a perception stage needs to back-project this frame
+            camera = self.camera_meta.model_copy(update={"floor_y": float(s.scene.floor_y)})
+            obs = m.ObsMeta(**state.__dict__, camera=camera)
+            out["obs"] = Out(arrays, obs, sim_time=s.sim_time, frame_id=self.step_id)
         return out

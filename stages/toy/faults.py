@@ -5,14 +5,13 @@ from __future__ import annotations
 import os
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
-from pipeline.stage import Inputs, Outputs, StageContext
+from pipeline.stage import Inputs, Outputs, StageContext, StageParams
 from stages.toy.relay import PassThrough
 
 
-class FailAfterParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class FailAfterParams(StageParams):
     steps: int = Field(default=10, ge=0)
     how: Literal["raise", "exit"] = "raise"
 
@@ -23,7 +22,6 @@ class FailAfter(PassThrough):
     Params = FailAfterParams
 
     def setup(self, ctx: StageContext) -> None:
-        super().setup(ctx)
         self.count = 0
 
     def step(self, inputs: Inputs) -> Outputs | None:

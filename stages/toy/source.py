@@ -5,24 +5,23 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
 
-from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext
+from pipeline.ports import Port
+from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext, StageParams
 
 
-class FrameSourceParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class FrameSourceParams(StageParams):
     seed: int = 0
 
 
 class FrameSource(Stage):
-    """Writes one frame per tick to each of its channels; the frame number is in the first and last
-    8 bytes of the first array, so readers can check that what they got is whole."""
+    """Writes one frame per tick to port `frames`, of whatever arrays its channel holds; the frame
+    number is in the first and last 8 bytes of the first array, so readers can check it is whole."""
 
     Params = FrameSourceParams
+    writes = {"frames": Port(any_arrays=True, kind=None)}
 
     def setup(self, ctx: StageContext) -> None:
-        super().setup(ctx)
         rng = np.random.default_rng(ctx.params.seed)
         self.frames = {ch: {a.name: rng.integers(0, 255, a.shape).astype(a.dtype) for a in spec.arrays}
                        for ch, spec in ctx.writes.items()}

@@ -26,10 +26,11 @@ def toy_chain(camera_hz: float = 30, detector_hz: float = 5, work_ms: float = 20
         "stages": {
             "camera": {"impl": "stages.toy:FrameSource", "rate_hz": camera_hz, "budget_ms": 10,
                        "writes": ["frames"]},
-            "relay": {"impl": "stages.toy:PassThrough", "trigger": "frames", "budget_ms": 10,
-                      "reads": ["frames"], "writes": ["relayed"]},
+            "relay": {"impl": "stages.toy:PassThrough", "trigger": "in", "budget_ms": 10,
+                      "reads": {"in": "frames"}, "writes": {"out": "relayed"}},
             "detector": {"impl": "stages.toy:Slow", "rate_hz": detector_hz, "budget_ms": work_ms * 2 + 20,
-                         "reads": ["relayed"], "writes": ["detections"], "params": {"work_ms": work_ms}},
+                         "reads": {"in": "relayed"}, "writes": {"out": "detections"},
+                         "params": {"work_ms": work_ms}},
         },
     }
 

@@ -39,13 +39,12 @@ def set_in(doc: dict[str, Any], dotted: str, value: Any) -> dict[str, Any]:
 
 def cycle(doc: dict[str, Any]) -> dict[str, Any]:
     doc["channels"]["back"] = {"kind": "slot", "arrays": FRAME}
-    doc["stages"]["relay"]["reads"] = ["frames", "back"]
-    doc["stages"]["relay"]["trigger"] = "back"
+    doc["stages"]["relay"]["reads"] = {"in": "back"}
     doc["stages"]["detector"].pop("rate_hz")
-    doc["stages"]["detector"]["trigger"] = "relayed"
+    doc["stages"]["detector"]["trigger"] = "in"
     doc["stages"]["detector"]["impl"] = "stages.toy:FailAfter"
     doc["stages"]["detector"]["params"] = {}
-    doc["stages"]["detector"]["writes"] = ["back"]
+    doc["stages"]["detector"]["writes"] = {"out": "back"}
     doc["channels"].pop("detections")
     return doc
 
@@ -58,13 +57,23 @@ CASES: list[tuple[str, Callable[[dict[str, Any]], Any], str]] = [
     ("bad clock", lambda d: set_in(d, "clock", "fast"), "clock: Input should be 'real' or 'sync'"),
     ("missing budget", lambda d: d["stages"]["camera"].pop("budget_ms") and d, "stages.camera.budget_ms: required"),
     ("rate and trigger", lambda d: set_in(d, "stages.relay.rate_hz", 5), "stages.relay: give exactly one of rate_hz"),
-    ("unknown channel", lambda d: set_in(d, "stages.relay.reads", ["nowhere"]),
-     "stages.relay.reads[0]: unknown channel 'nowhere'"),
-    ("missing writer", lambda d: set_in(d, "stages.camera.writes", []), "stages.relay.reads[0]: channel 'frames' has no writer"),
-    ("two writers", lambda d: set_in(d, "stages.relay.writes", ["relayed", "frames"]),
-     "stages.relay.writes: channel 'frames' is already written by stage 'camera'"),
-    ("trigger not read", lambda d: set_in(d, "stages.relay.trigger", "detections"),
-     "stages.relay.trigger: 'detections' must be one of the stage's reads"),
+    ("unknown channel", lambda d: set_in(d, "stages.relay.reads", {"in": "nowhere"}),
+     "stages.relay.reads.in: unknown channel 'nowhere'"),
+    ("missing writer", lambda d: set_in(d, "stages.camera.writes", []), "stages.relay.reads.in: channel 'frames' has no writer"),
+    ("two writers", lambda d: set_in(d, "stages.relay.writes", {"out": "frames"}),
+     "stages.relay.writes.out: channel 'frames' is already written by stage 'camera'"),
+    ("listed twice", lambda d: set_in(d, "stages.camera.writes", ["frames", "frames"]),
+     "stages.camera.writes: channel 'frames' is listed twice"),
+    ("trigger not read", lambda d: set_in(d, "stages.relay.trigger", "out"),
+     "stages.relay.trigger: 'out' must be one of the stage's read ports ['in']"),
+    ("unknown port", lambda d: set_in(d, "stages.relay.reads", {"in": "frames", "extra": "frames"}),
+     "stages.relay.reads.extra: PassThrough has no port 'extra' (its reads: in)"),
+    ("unmapped port", lambda d: set_in(d, "stages.detector.reads", {}),
+     "stages.detector.reads: port 'in' of Slow is not mapped to a channel (its reads: in)"),
+    ("array shape", lambda d: set_in(d, "channels.latency", {"kind": "slot", "arrays": {"e2e_us": {"dtype": "float64", "shape": [2]}}})
+     and set_in(d, "stages.probe", {"impl": "stages.toy:LatencyProbe", "trigger": "in", "budget_ms": 5,
+                                    "reads": {"in": "detections"}, "writes": {"latency": "latency"}}),
+     "stages.probe.writes.latency: channel 'latency' array e2e_us is float64[2], expected float64[1]: does not match"),
     ("trigger cycle", cycle, "trigger cycle"),
     ("impl form", lambda d: set_in(d, "stages.camera.impl", "stages.toy.FrameSource"),
      "stages.camera.impl: expected 'package.module:Class'"),
@@ -77,7 +86,7 @@ CASES: list[tuple[str, Callable[[dict[str, Any]], Any], str]] = [
     ("unknown param", lambda d: set_in(d, "stages.detector.params", {"speed": 2}),
      "stages.detector.params.speed: unknown parameter of Slow (accepted: work_ms, mode)"),
     ("types differ", lambda d: set_in(d, "channels.relayed.arrays", {"rgb": {"dtype": "float32", "shape": [60, 80, 3]}}),
-     "PassThrough needs the same arrays in"),
+     "must hold the same arrays as channel"),
     ("bad dtype", lambda d: set_in(d, "channels.frames.arrays.rgb.dtype", "complex64"), "channels.frames.arrays: array 'rgb'"),
     ("bad shape", lambda d: set_in(d, "channels.frames.arrays.rgb.shape", [0, 3]), "channels.frames.arrays: array 'rgb': shape"),
     ("bad kind", lambda d: set_in(d, "channels.frames.kind", "queue"), "channels.frames.kind: Input should be 'slot' or 'ring'"),

@@ -8,8 +8,7 @@ import pytest
 from pipeline.graph import parse_graph
 from pipeline.local import LocalPipeline
 from pipeline.runner import StageError
-from pipeline.stage import Out, StageContext
-from shm import Message
+from pipeline.stage import Out, received
 from stages.toy import LatencyProbe, PassThrough
 from tests.pipeline.graphs import toy_chain
 
@@ -37,22 +36,27 @@ def test_threads_keep_rates(run_id: str) -> None:
 
 
 def test_a_stage_is_testable_with_plain_inputs() -> None:
-    stage = PassThrough()
-    stage.setup(StageContext("relay", "r", PassThrough.Params(), "real", None, 5.0, {}, {"out": None}, 1,  # type: ignore[dict-item]
-                             None))  # type: ignore[arg-type]
-    msg = Message(3, 100, 0.1, 3, {"origin_ns": 100}, {"rgb": np.zeros((2, 2, 3), np.uint8)})
+    stage = PassThrough.for_test()
+    msg = received({"rgb": np.zeros((2, 2, 3), np.uint8)}, {"origin_ns": 100}, seq=3)
     out = stage.step({"in": msg})
     assert isinstance(out["out"], Out) and out["out"].meta == {"origin_ns": 100}
-    probe = LatencyProbe()
-    probe.setup(StageContext("probe", "r", LatencyProbe.Params(), "real", None, 5.0, {}, {"lat": None}, 1,  # type: ignore[dict-item]
-                             None))  # type: ignore[arg-type]
-    res = probe.step({"in": msg})
-    assert res["lat"].arrays["e2e_us"][0] > 0
+    res = LatencyProbe.for_test().step({"in": msg})
+    assert res["latency"].arrays["e2e_us"][0] > 0
+
+
+def test_local_stages_get_the_supervised_context(run_id: str, tmp_path) -> None:
+    """LocalPipeline builds each context the way a supervised process does: ports, dims, channels, run folder."""
+    with LocalPipeline(parse_graph(toy_chain(work_ms=0), "<test>"), run_id, run_dir=tmp_path) as p:
+        ctx = p.stages["relay"].ctx
+        assert ctx.channels == {"in": "frames", "out": "relayed"} and ctx.run_dir == tmp_path
+        assert set(ctx.reads) == {"in"} and set(ctx.writes) == {"out"}
+        p.step_all(rounds=2)
+        assert ctx.loop_stats() == {"steps": 2, "missed_ticks": 0}
 
 
 def test_writing_an_undeclared_channel_is_a_contract_error(run_id: str) -> None:
     graph = parse_graph(toy_chain(work_ms=0), "<test>")
     with LocalPipeline(graph, run_id) as p:
         relay = p.runners["relay"]
-        with pytest.raises(StageError, match=r"not in its writes \['relayed'\]"):
+        with pytest.raises(StageError, match=r"wrote port 'frames', which is not one of its mapped write ports"):
             relay.publish({"frames": {"rgb": np.zeros((60, 80, 3), np.uint8)}}, None)

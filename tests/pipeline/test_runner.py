@@ -35,11 +35,11 @@ class OverwrittenMidStep(PassThrough):
     lap_with = None
 
     def step(self, inputs: Inputs) -> Outputs | None:
-        msg = next(iter(inputs.values()))
+        msg = inputs["in"]
         if OverwrittenMidStep.lap_with is not None:
             for _ in range(3):  # cells=3: the third write reuses the borrowed cell
                 OverwrittenMidStep.lap_with.write({"rgb": np.zeros((60, 80, 3), np.uint8)})
-        return {self.out_channel: Out(msg.arrays, msg.meta)}
+        return {"out": Out(msg.arrays, msg.meta)}
 
 
 def test_overwritten_borrow_is_dropped_not_published(run_id: str) -> None:

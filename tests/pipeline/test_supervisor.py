@@ -206,9 +206,9 @@ def ring_chain() -> dict:
                        "events": {"kind": "ring", "depth": 8, "policy": "block", "arrays": frame, "meta_max": 256},
                        "out": {"kind": "ring", "depth": 256, "arrays": frame, "meta_max": 256}}
     doc["stages"] = {
-        "camera": {"impl": "stages.toy:FrameSource", "rate_hz": 30, "budget_ms": 10, "writes": ["events"]},
-        "consumer": {"impl": "stages.toy:PassThrough", "trigger": "events", "budget_ms": 10, "reads": ["events"],
-                     "writes": ["out"]},
+        "camera": {"impl": "stages.toy:FrameSource", "rate_hz": 30, "budget_ms": 10, "writes": {"frames": "events"}},
+        "consumer": {"impl": "stages.toy:PassThrough", "trigger": "in", "budget_ms": 10, "reads": {"in": "events"},
+                     "writes": {"out": "out"}},
     }
     return doc
 

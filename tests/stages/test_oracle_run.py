@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from pipeline.graph import load_doc
 from stages.sim.episodes import write_split
 from stages.sim.generate import TARGETS, generate
 from tests.pipeline.harness import Pipeline, processes_mentioning
@@ -20,10 +21,8 @@ def episode_file(tmp_path_factory: pytest.TempPathFactory) -> str:
 
 @pytest.mark.parametrize("clock", ["real", "sync"])
 def test_oracle_episode_under_the_supervisor(tmp_path: Path, episode_file: str, clock: str) -> None:
-    doc = (Path(__file__).parents[2] / "profiles" / "oracle.yaml").read_text()
-    import yaml
-
-    p = Pipeline(tmp_path, yaml.safe_load(doc), clock=clock, extra=["--episodes", episode_file, "--limit", "1"])
+    doc = load_doc(Path(__file__).parents[2] / "profiles" / "oracle.yaml")
+    p = Pipeline(tmp_path, doc, clock=clock, extra=["--episodes", episode_file, "--limit", "1"])
     try:
         assert p.wait_exit(timeout=240) == 0, p.output
     finally:

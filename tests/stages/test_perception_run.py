@@ -6,8 +6,8 @@ import json
 from pathlib import Path
 
 import pytest
-import yaml
 
+from pipeline.graph import load_doc
 from stages.sim.episodes import write_split
 from stages.sim.generate import TARGETS, generate
 from stages.sim.scene import CATEGORIES
@@ -23,7 +23,7 @@ def episode_file(tmp_path_factory: pytest.TempPathFactory) -> str:
 @pytest.mark.parametrize("backend", ["centernet", "semantic"])
 def test_perception_graph_detects_and_maps_while_the_oracle_drives(tmp_path: Path, episode_file: str,
                                                                    backend: str) -> None:
-    doc = yaml.safe_load((Path(__file__).parents[2] / "profiles" / "perception.yaml").read_text())
+    doc = load_doc(Path(__file__).parents[2] / "profiles" / "perception.yaml")
     if backend == "semantic":  # the stand-in reads the answer key: the sim must publish the masks
         masks = {"dtype": "int32", "shape": [240, 320]}
         doc["channels"]["obs"]["arrays"] |= {"instance": masks, "category": dict(masks)}
@@ -42,5 +42,6 @@ def test_perception_graph_detects_and_maps_while_the_oracle_drives(tmp_path: Pat
     assert profile["detect"]["restarts"] == 0 and profile["mapper"]["restarts"] == 0
     (graph,) = [json.loads(ln) for ln in (p.run_dir / "objects.jsonl").read_text().splitlines()]
     assert graph["index"] == 0 and isinstance(graph["objects"], list)
+    assert graph["detection_messages"] > 0, graph  # the detector's messages reached the object graph
     if backend == "semantic":  # detections reached the mapper and became objects of the scene's kinds
         assert graph["objects"] and {o["label"] for o in graph["objects"]} <= set(CATEGORIES), graph

@@ -7,23 +7,21 @@ import logging
 import numpy as np
 import pytest
 
-from pipeline.stage import StageContext
-from shm import ArraySpec, Message, MessageSpec
+from pipeline.ports import PortError, check_ports
+from pipeline.stage import Received, received
+from shm import ArraySpec, MessageSpec
 from shm.layout import CellLayout
+from stages.common import messages as m
 from stages.detect.semantic import SemanticParams
 from stages.detect.stage import DetectParams, DetectStage
 from stages.sim.scene import CATEGORY_ID
 
 H, W, K = 24, 32, 4
-OBS = MessageSpec((ArraySpec("rgb", "uint8", (H, W, 3)), ArraySpec("depth", "float32", (H, W)),
-                   ArraySpec("pose", "float64", (4,)), ArraySpec("instance", "int32", (H, W)),
-                   ArraySpec("category", "int32", (H, W))), meta_max=512)
-DETS = MessageSpec((ArraySpec("boxes", "float32", (K, 4)), ArraySpec("scores", "float32", (K,)),
-                    ArraySpec("masks", "bool", (K, H, W)), ArraySpec("depth", "float32", (H, W)),
-                    ArraySpec("pose", "float64", (4,))), meta_max=2048)
+CAMERA = m.CameraMeta(hfov_deg=79.0, height=0.88, min_depth=0.5, max_depth=5.0)
+LIMITS = m.LimitsMeta(v_max=0.25, w_max=0.52, radius=0.18)
 
 
-def obs(index: int, category: str) -> Message:
+def obs(index: int, category: str) -> Received:
     inst = np.zeros((H, W), np.int32)
     inst[5:15, 8:20] = 7
     cat = np.where(inst == 7, CATEGORY_ID["couch"], 0).astype(np.int32)
@@ -31,30 +29,26 @@ def obs(index: int, category: str) -> Message:
     depth[inst == 7] = 2.0
     arrays = {"rgb": np.zeros((H, W, 3), np.uint8), "depth": depth, "pose": np.array([1.0, 2.0, 0.5, 0.0]),
               "instance": inst, "category": cat}
-    meta = {"index": index, "episode": str(index), "category": category, "done": False,
-            "camera": {"hfov_deg": 79.0, "height": 0.88, "min_depth": 0.5, "max_depth": 5.0}}
-    return Message(1, 0, 0.0, 1, meta, arrays)
+    meta = m.ObsMeta(index=index, episode=str(index), step=1, scene="s", category=category, sim_time=0.0, done=False,
+                     cmd_step=-1, collided=False, limits=LIMITS, camera=CAMERA)
+    return received(arrays, meta)
 
 
 def stage(caplog: pytest.LogCaptureFixture) -> DetectStage:
     p = DetectParams(backend="semantic", semantic=SemanticParams(p_max=1.0, area50=1e-9, confusion=0.0, jitter=0.0,
                                                                   false_positives=0.0))
-    DetectStage.check_channels({"obs": OBS}, {"detections": DETS}, p)
-    s = DetectStage()
-    s.setup(StageContext("detect", "r", p, "real", None, 100.0, {"obs": OBS}, {"detections": DETS}, 1,
-                         logging.getLogger("detect")))
-    return s
+    return DetectStage.for_test(p, {"H": H, "W": W, "K": K})
 
 
 def test_publishes_boxes_masks_and_the_frame_they_came_from(caplog: pytest.LogCaptureFixture) -> None:
     s = stage(caplog)
     out = s.step({"obs": obs(0, "sofa")})["detections"]
-    assert out.meta["n"] == 1 and out.meta["labels"] == ["couch"] and out.meta["target_labels"] == ["couch"]
+    assert out.meta.n == 1 and out.meta.labels == ["couch"] and out.meta.target_labels == ["couch"]
     assert out.arrays["boxes"].shape == (K, 4)
     np.testing.assert_allclose(out.arrays["boxes"][0], [8, 5, 20, 15])
     assert out.arrays["masks"][0].sum() == 120 and not out.arrays["masks"][1:].any()
     np.testing.assert_array_equal(out.arrays["pose"], [1.0, 2.0, 0.5, 0.0])
-    CellLayout.of(DETS).check_arrays(out.arrays, "detections")  # fits the channel exactly
+    CellLayout.of(s.ctx.writes["detections"]).check_arrays(out.arrays, "detections")  # fits the channel exactly
 
 
 def test_unmatched_target_is_logged_once_per_episode(caplog: pytest.LogCaptureFixture) -> None:
@@ -63,19 +57,40 @@ def test_unmatched_target_is_logged_once_per_episode(caplog: pytest.LogCaptureFi
         s.step({"obs": obs(0, "fireplace")})
         s.step({"obs": obs(0, "fireplace")})
     assert sum("matches no label" in r.message for r in caplog.records) == 1
-    assert s.step({"obs": obs(0, "fireplace")})["detections"].meta["target_labels"] == []
+    assert s.step({"obs": obs(0, "fireplace")})["detections"].meta.target_labels == []
+
+
+def check(params: DetectParams, masks: bool = True, k: int = K) -> None:
+    """The graph check of a detect stage against obs and detections channels of these shapes."""
+    obs_arrays = [ArraySpec("rgb", "uint8", (H, W, 3)), ArraySpec("depth", "float32", (H, W)),
+                  ArraySpec("pose", "float64", (4,))]
+    if masks:
+        obs_arrays += [ArraySpec("instance", "int32", (H, W)), ArraySpec("category", "int32", (H, W))]
+    dets = MessageSpec((ArraySpec("boxes", "float32", (k, 4)), ArraySpec("scores", "float32", (K,)),
+                        ArraySpec("masks", "bool", (K, H, W)), ArraySpec("depth", "float32", (H, W)),
+                        ArraySpec("pose", "float64", (4,))))
+    channels = {"obs": ("slot", MessageSpec(tuple(obs_arrays))), "detections": ("slot", dets)}
+    check_ports(DetectStage, DetectStage.ports(params), {"obs": "obs"}, {"detections": "detections"}, channels, {})
+    DetectStage.check(params)
 
 
 def test_channel_shape_mismatch_is_refused() -> None:
-    bad = MessageSpec((ArraySpec("boxes", "float32", (K, 4)),), meta_max=64)
-    with pytest.raises(ValueError, match="wrong or missing"):
-        DetectStage.check_channels({"obs": OBS}, {"detections": bad}, DetectParams(backend="semantic"))
+    check(DetectParams(backend="semantic"))
+    with pytest.raises(PortError, match=r"array scores is float32\[4\], expected float32\[K\]: does not match "
+                                        r"\(K=5 from writes.detections boxes\)"):
+        check(DetectParams(backend="semantic"), k=5)
+
+
+def test_the_semantic_stand_in_needs_the_answer_key() -> None:
+    check(DetectParams(backend="centernet"), masks=False)
+    with pytest.raises(PortError, match="lacks array instance"):
+        check(DetectParams(backend="semantic"), masks=False)
 
 
 def test_missing_weights_are_refused_when_the_graph_is_checked(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
     monkeypatch.delenv("RTNAV_OWLV2_DIR", raising=False)
     with pytest.raises(ValueError, match="no weights folder"):
-        DetectStage.check_channels({"obs": OBS}, {"detections": DETS}, DetectParams(backend="owlv2"))
+        DetectStage.check(DetectParams(backend="owlv2"))
     monkeypatch.setenv("RTNAV_CACHE", str(tmp_path))
     with pytest.raises(ValueError, match="CenterNet weights missing"):
-        DetectStage.check_channels({"obs": OBS}, {"detections": DETS}, DetectParams(backend="centernet"))
+        DetectStage.check(DetectParams(backend="centernet"))

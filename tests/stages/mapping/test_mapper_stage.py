@@ -3,55 +3,48 @@
 from __future__ import annotations
 
 import logging
-from types import SimpleNamespace
 
 import msgpack
 import numpy as np
 import pytest
 
-from pipeline.stage import StageContext
-from shm import ArraySpec, Message, MessageSpec
+from pipeline.stage import Received, received
 from shm.layout import CellLayout
+from stages.common import messages as m
 from stages.mapping.stage import MapperParams, MapperStage
 
-H, W, K, S = 60, 80, 2, 400
-CAMERA = {"hfov_deg": 79.0, "height": 0.88, "min_depth": 0.5, "max_depth": 5.0, "floor_y": 0.0}
-OBS = MessageSpec((ArraySpec("depth", "float32", (H, W)), ArraySpec("pose", "float64", (4,))), meta_max=512)
-DETS = MessageSpec((ArraySpec("boxes", "float32", (K, 4)), ArraySpec("scores", "float32", (K,)),
-                    ArraySpec("masks", "bool", (K, H, W)), ArraySpec("depth", "float32", (H, W)),
-                    ArraySpec("pose", "float64", (4,))), meta_max=2048)
-WRITES = {"map": MessageSpec(tuple(ArraySpec(n, "bool", (S, S)) for n in ("obstacles", "explored", "navigable"))),
-          "frontiers": MessageSpec((ArraySpec("waypoints", "float64", (8, 2)),)),
-          "objects": MessageSpec((), meta_max=8192)}
+H, W, K, S, F = 60, 80, 2, 400, 8
+CAMERA = m.CameraMeta(hfov_deg=79.0, height=0.88, min_depth=0.5, max_depth=5.0, floor_y=0.0)
+LIMITS = m.LimitsMeta(v_max=0.25, w_max=0.52, radius=0.18)
+OBJECTS_META_MAX = 8192
 
 
 def wall_depth() -> np.ndarray:
     return np.full((H, W), 3.0, np.float32)  # a wall 3 m ahead fills the view
 
 
-def obs(pose: tuple[float, float, float, float], frame: int, index: int = 0) -> Message:
-    meta = {"index": index, "episode": str(index), "done": False, "camera": CAMERA}
-    return Message(frame, 0, 0.0, frame, meta, {"depth": wall_depth(), "pose": np.array(pose)})
+def obs(pose: tuple[float, float, float, float], frame: int, index: int = 0) -> Received:
+    meta = m.ObsMeta(index=index, episode=str(index), step=frame, scene="s", category="tv", sim_time=0.0,
+                     done=False, cmd_step=-1, collided=False, limits=LIMITS, camera=CAMERA)
+    return received({"depth": wall_depth(), "pose": np.array(pose)}, meta, seq=frame)
 
 
-def detections(pose: tuple[float, float, float, float], frame: int) -> Message:
+def detections(pose: tuple[float, float, float, float], frame: int, read_only: bool = False) -> Received:
     masks = np.zeros((K, H, W), bool)
     masks[0, 20:40, 30:50] = True
     boxes = np.zeros((K, 4), np.float32)
     boxes[0] = [30, 20, 50, 40]
     arrays = {"boxes": boxes, "scores": np.array([0.8, 0.0], np.float32), "masks": masks, "depth": wall_depth(),
               "pose": np.array(pose)}
-    meta = {"n": 1, "labels": ["tv"], "index": 0, "episode": "0", "camera": CAMERA}
-    return Message(frame, 0, 0.0, frame, meta, arrays)
+    for a in arrays.values():  # what `inputs: borrow` hands a stage: views it may not write
+        a.setflags(write=not read_only)
+    meta = m.DetectionsMeta(n=1, labels=["tv"], index=0, episode="0", category="tv", target_labels=["tv"],
+                            camera=CAMERA)
+    return received(arrays, meta, seq=frame)
 
 
 def mapper() -> MapperStage:
-    reads = {"obs": OBS, "detections": DETS}
-    MapperStage.check_channels(reads, WRITES, MapperParams())
-    s = MapperStage()
-    s.setup(StageContext("mapper", "r", MapperParams(), "real", None, 50.0, reads, WRITES, 1,
-                         logging.getLogger("mapper")))
-    return s
+    return MapperStage.for_test(MapperParams(), {"H": H, "W": W, "K": K, "S": S, "F": F}, meta_max=OBJECTS_META_MAX)
 
 
 def test_maps_frontiers_and_a_confirmed_object_after_three_views() -> None:
@@ -60,12 +53,12 @@ def test_maps_frontiers_and_a_confirmed_object_after_three_views() -> None:
     for i, pose in enumerate(poses):
         out = s.step({"obs": obs(pose, i + 1), "detections": detections(pose, i + 1)})
         for name, o in out.items():
-            CellLayout.of(WRITES[name]).check_arrays(o.arrays, name)
+            CellLayout.of(s.ctx.writes[name]).check_arrays(o.arrays, name)
     assert out["map"].arrays["obstacles"].any() and out["map"].arrays["explored"].any()
-    assert out["frontiers"].meta["n"] >= 1
-    (obj,) = out["objects"].meta["objects"]
-    assert obj["label"] == "tv" and obj["n_views"] == 3 and obj["confirmed"]
-    assert obj["centroid"][2] < -2.5  # 3 m ahead of a camera facing -z
+    assert out["frontiers"].meta.n >= 1
+    (obj,) = out["objects"].meta.objects
+    assert obj.label == "tv" and obj.n_views == 3 and obj.confirmed
+    assert obj.centroid[2] < -2.5  # 3 m ahead of a camera facing -z
 
 
 def test_the_same_detection_message_is_folded_once_and_a_new_episode_starts_empty() -> None:
@@ -74,17 +67,17 @@ def test_the_same_detection_message_is_folded_once_and_a_new_episode_starts_empt
     d = detections(pose, 1)
     s.step({"obs": obs(pose, 1), "detections": d})
     out = s.step({"obs": obs((0.5, 0.0, 0.0, 0.0), 2), "detections": d})  # stale: same frame id
-    assert out["objects"].meta["objects"][0]["n_views"] == 1
+    assert out["objects"].meta.objects[0].n_views == 1
     out = s.step({"obs": obs(pose, 3, index=1), "detections": d})  # detections of the old episode
-    assert out["objects"].meta["objects"] == [] and out["objects"].meta["index"] == 1
+    assert out["objects"].meta.objects == [] and out["objects"].meta.index == 1
 
 
 def test_the_map_is_centred_on_the_episode_start_far_from_the_world_origin() -> None:
     s = mapper()  # a 400 px map at 20 px/m spans 20 m: (40, -35) would be off a map centred on (0, 0)
     out = s.step({"obs": obs((40.0, -35.0, 0.0, 0.0), 1)})
-    assert out["map"].meta["origin_xz"] == [40.0, -35.0]
+    assert out["map"].meta.origin_xz == (40.0, -35.0)
     assert out["map"].arrays["obstacles"].any()
-    wp = out["frontiers"].arrays["waypoints"][: out["frontiers"].meta["n"]]
+    wp = out["frontiers"].arrays["waypoints"][: out["frontiers"].meta.n]
     assert len(wp) and (np.abs(wp - [40.0, -35.0]) < 6).all()
 
 
@@ -96,18 +89,17 @@ def test_leaving_the_map_is_survived_and_said_once(caplog: pytest.LogCaptureFixt
             far = (30.0, 0.0, 0.0, 0.0)
             out = s.step({"obs": obs(far, 2 + i), "detections": detections(far, 2 + i)})
     assert sum("off the map" in r.message for r in caplog.records) == 1
-    assert out["map"].arrays["obstacles"].any() and out["objects"].meta["objects"]
+    assert out["map"].arrays["obstacles"].any() and out["objects"].meta.objects
 
 
 def test_borrowed_detections_are_folded_and_the_object_list_fits_its_channel() -> None:
     s = mapper()
-    d = detections((0.0, 0.0, 0.0, 0.0), 1)
-    borrowed = SimpleNamespace(frame_id=d.frame_id, meta=d.meta, arrays=d.arrays)  # what `inputs: borrow` hands
+    borrowed = detections((0.0, 0.0, 0.0, 0.0), 1, read_only=True)
     out = s.step({"obs": obs((0.0, 0.0, 0.0, 0.0), 1), "detections": borrowed})
-    assert len(out["objects"].meta["objects"]) == 1
+    assert len(out["objects"].meta.objects) == 1
     for k in range(300):  # far more objects than 8 KiB of meta can list
         s.graph.add_detection(f"thing{k}", 0.5, np.array([[k * 1.0, 1.0, -10.0]] * 5), 100 + k, (0.0, 0.0, 0.0, 0.0))
     out = s.step({"obs": obs((0.0, 0.0, 0.0, 0.0), 2)})
     meta = out["objects"].meta
-    assert meta["total"] == 301 and 0 < len(meta["objects"]) < 301
-    assert len(msgpack.packb(meta)) <= WRITES["objects"].meta_max
+    assert meta.total == 301 and 0 < len(meta.objects) < 301
+    assert len(msgpack.packb(meta.model_dump(mode="json"))) <= OBJECTS_META_MAX

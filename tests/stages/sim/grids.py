@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from stages.sim.navgrid import NavGrid
+from stages.common.navgrid import NavGrid
 
 
 def open_room(width_m: float = 4.0, depth_m: float = 4.0) -> NavGrid:

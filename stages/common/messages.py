@@ -1,0 +1,160 @@
+"""The robot's messages: the typed meta schema and the arrays of every channel between stages.
+
+One module every stage imports, so the episode protocol is written down once: each message names
+the run's episode `index` (unique even if two episode ids repeat) and its `episode` id, and a
+consumer starts afresh when the index changes. The runner validates each message's meta against
+its port's schema when a stage reads it and when a stage writes it (a few microseconds for the
+small ones), so a stage reads fields, never string keys of a dict.
+
+Shape symbols: H, W the camera image; K detections per message; S the map's side; F frontiers;
+P points of the oracle's path.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from pipeline.ports import Array, Port
+
+
+class Meta(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class EpisodeTag(Meta):
+    index: int = Field(ge=-1)  # the run's episode index
+    episode: str = ""  # the episode id of the episode file
+
+
+class CameraMeta(Meta):
+    """What a consumer needs to back-project a frame (the intrinsics follow from hfov and the size)."""
+
+    hfov_deg: float = Field(gt=0, lt=180)
+    height: float  # above the floor, m
+    min_depth: float = Field(ge=0)
+    max_depth: float = Field(gt=0)
+    floor_y: float = 0.0
+
+
+class LimitsMeta(Meta):
+    """The robot's limits, as the sim announces them."""
+
+    v_max: float = Field(gt=0)
+    w_max: float = Field(gt=0)
+    radius: float = Field(gt=0)
+
+
+class StateMeta(EpisodeTag):
+    step: int  # the sim's step id; a command answers the step it was computed from
+    scene: str
+    category: str  # the episode's goal category
+    sim_time: float
+    done: bool
+    cmd_step: int  # the step id of the command last applied
+    collided: bool
+    limits: LimitsMeta
+
+
+class ObsMeta(StateMeta):
+    camera: CameraMeta
+
+
+Action = Literal["STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT", "LOOK_UP", "LOOK_DOWN", "IDLE"]
+
+
+class CmdMeta(Meta):
+    step: int  # the state step this command was computed from (older ones are dropped)
+    index: int  # the episode it is for
+    action: Action | None = None  # a discrete action instead of the (v, w, pitch rate) array
+
+
+class OraclePathMeta(EpisodeTag):
+    n: int = Field(ge=0)  # points of the path array that are used
+
+
+class DetectionsMeta(EpisodeTag):
+    n: int = Field(ge=0)  # rows of boxes, scores and masks that are used
+    labels: list[str]
+    category: str
+    target_labels: list[str]  # the detector's labels that match the episode's target
+    camera: CameraMeta
+
+
+class MapMeta(EpisodeTag):
+    origin_xz: tuple[float, float]  # world (x, z) of the map's centre
+    px_per_m: float = Field(gt=0)
+
+
+class FrontiersMeta(EpisodeTag):
+    n: int = Field(ge=0)
+    lengths_m: list[float]
+    total: int = Field(ge=0)  # frontiers found (more than the channel holds, possibly)
+
+
+class MapObject(Meta):
+    id: int
+    label: str
+    score: float
+    centroid: tuple[float, float, float]
+    n_views: int
+    confirmed: bool
+    blacklisted: bool
+    provisional: bool
+    goal: tuple[float, float] | None  # world (x, z) to approach
+
+
+class ObjectsMeta(EpisodeTag):
+    objects: list[MapObject]
+    total: int = Field(ge=0)
+
+
+class GoalMeta(EpisodeTag):
+    """What the planner asks of navigation: go to (x, z), or spin, or stop."""
+
+    kind: Literal["point", "spin", "stop", "idle"]
+    x: float = 0.0
+    z: float = 0.0
+    reason: str = ""
+
+
+class VlmRequestMeta(Meta):
+    id: int
+    kind: Literal["synonyms", "choose", "verify"]
+    text: str
+    candidates: list[str] = []
+    deadline_ns: int  # CLOCK_MONOTONIC; an answer after it is not served
+
+
+class VlmAnswerMeta(Meta):
+    id: int
+    kind: Literal["synonyms", "choose", "verify"]
+    result: str | None = None
+    p_yes: float | None = Field(default=None, ge=0, le=1)
+    choice: int | None = None
+    probs: list[float] = []
+    latency_ms: float = Field(ge=0)
+    error: Literal["expired", "superseded", "malformed", "refused", "timeout", "unavailable"] | None = None
+
+
+POSE = Array("float64", (4,))  # x, z, yaw, pitch
+
+STATE = Port(arrays={"pose": POSE}, meta=StateMeta)
+OBS = Port(arrays={"rgb": Array("uint8", ("H", "W", 3)), "depth": Array("float32", ("H", "W")), "pose": POSE,
+                   # the answer key, only when the channel declares it (for the `semantic` stand-in)
+                   "instance": Array("int32", ("H", "W"), optional="masks"),
+                   "category": Array("int32", ("H", "W"), optional="masks")},
+           meta=ObsMeta)
+CMD = Port(arrays={"cmd": Array("float64", (3,))}, meta=CmdMeta)  # v, w, pitch rate
+ORACLE_PATH = Port(arrays={"path": Array("float64", ("P", 2))}, meta=OraclePathMeta)
+DETECTIONS = Port(arrays={"boxes": Array("float32", ("K", 4)), "scores": Array("float32", ("K",)),
+                          "masks": Array("bool", ("K", "H", "W")), "depth": Array("float32", ("H", "W")),
+                          "pose": POSE},
+                  meta=DetectionsMeta)
+MAP = Port(arrays={n: Array("bool", ("S", "S")) for n in ("obstacles", "explored", "navigable")}, meta=MapMeta)
+FRONTIERS = Port(arrays={"waypoints": Array("float64", ("F", 2))}, meta=FrontiersMeta)
+OBJECTS = Port(meta=ObjectsMeta)
+GOAL = Port(meta=GoalMeta)
+VLM_REQUESTS = Port(meta=VlmRequestMeta, kind="ring")
+VLM_ANSWERS = Port(meta=VlmAnswerMeta, kind="ring")
