@@ -7,9 +7,12 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from bench.perception_set import CategoryScore, Truth, score
 from stages.detect.base import Detections
+
+pytestmark = pytest.mark.slow
 
 
 def truth(box: list[float], coverage: float, category: str = "tv", instance: int = 1) -> Truth:

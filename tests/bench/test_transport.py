@@ -6,6 +6,10 @@ import json
 import subprocess
 import sys
 
+import pytest
+
+pytestmark = pytest.mark.slow
+
 
 def test_json_output_has_the_contract_shape() -> None:
     out = subprocess.run(

@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -85,3 +86,23 @@ def processes_mentioning(text: str) -> list[int]:
         if text in cmd and state not in (b"Z", b"X"):
             out.append(int(entry))
     return out
+
+
+def wait_until(condition: Callable[[], Any], timeout: float, interval: float = 0.05) -> Any:
+    """Poll `condition` until it returns something true (and return that); fail after `timeout` s."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            value = condition()
+        except (UserError, OSError, json.JSONDecodeError):  # a supervisor that is not answering yet
+            value = None
+        if value:
+            return value
+        time.sleep(interval)
+    raise AssertionError(f"condition not met within {timeout} s")
+
+
+def step_starts_ms(run_dir: Path, stage: str) -> list[float]:
+    """Start times (ms) of a stage's steps, from the run's trace.json."""
+    trace = json.loads((run_dir / "trace.json").read_text())
+    return sorted(e["ts"] / 1e3 for e in trace["traceEvents"] if e.get("ph") == "X" and e["name"] == stage)

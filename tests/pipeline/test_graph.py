@@ -128,3 +128,64 @@ def test_cli_error_is_one_line_without_traceback(tmp_path: Path) -> None:
     assert "stages.camera.rate_hz" in out.stderr
     out = subprocess.run([sys.executable, "-m", "pipeline", "run"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
+
+
+def test_extends_merges_and_null_removes(tmp_path: Path) -> None:
+    base = toy_chain()
+    write_graph(tmp_path, base, "base.yaml")
+    child = {"extends": "base.yaml", "stages": {"detector": {"params": {"work_ms": 7}}, "camera": {"rate_hz": 10}}}
+    graph = load_graph(write_graph(tmp_path, child, "child.yaml"))
+    assert graph.stages["detector"].params == {"work_ms": 7} and graph.stages["camera"].rate_hz == 10
+    assert graph.stages["relay"].reads == {"in": "frames"}  # untouched entries come from the base
+    gone = {"extends": "base.yaml", "stages": {"detector": None}, "channels": {"detections": None}}
+    graph = load_graph(write_graph(tmp_path, gone, "gone.yaml"))
+    assert set(graph.stages) == {"camera", "relay"} and "detections" not in graph.channels
+
+
+@pytest.mark.parametrize(("doc", "expected"), [
+    ({"extends": "nope.yaml", "stages": {}}, "extends: nope.yaml: no such file"),
+    ({"extends": "self.yaml", "stages": {}}, "extends: self.yaml extends itself"),
+    ({"extends": 3, "stages": {}}, "extends: expected the path of a graph file"),
+])
+def test_bad_extends_is_one_line(tmp_path: Path, doc: dict, expected: str) -> None:
+    with pytest.raises(GraphError, match=expected):
+        load_graph(write_graph(tmp_path, doc, "self.yaml"))
+
+
+def test_set_overrides_are_typed_and_validated_like_the_file(tmp_path: Path) -> None:
+    path = write_graph(tmp_path, toy_chain())
+    graph = load_graph(path, ["stages.detector.params.work_ms=12", "stages.camera.rate_hz=15",
+                              "stages.detector.reads.in=frames", "clock=sync"])
+    assert graph.stages["detector"].params == {"work_ms": 12} and graph.stages["camera"].rate_hz == 15.0
+    assert graph.stages["detector"].reads == {"in": "frames"} and graph.clock == "sync"
+    for sets, expected in ((["stages.detector.params.work_ms=-1"], "stages.detector.params.work_ms: Input should be"),
+                           (["stages.detector.params.speed=2"], "stages.detector.params.speed: unknown parameter"),
+                           (["stages.nosuch.params.x=1"], "stages.nosuch: --set stages.nosuch.params.x: no such stage"),
+                           (["stages.camera.rate_hz.x=1"], "stages.camera.rate_hz: --set stages.camera.rate_hz.x: not a"),
+                           (["stages.camera.rate_hz"], "--set: 'stages.camera.rate_hz': expected FIELD=VALUE")):
+        with pytest.raises(GraphError, match=expected):
+            check_graph(load_graph(path, sets), path)
+
+
+def test_cli_set_error_is_one_line_exit_2(tmp_path: Path) -> None:
+    path = write_graph(tmp_path, toy_chain())
+    out = subprocess.run([sys.executable, "-m", "pipeline", "check", path, "--set", "stages.detector.params.mode=fast"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "Traceback" not in out.stderr
+    assert "stages.detector.params.mode: Input should be 'sleep' or 'spin'" in out.stderr
+    ok = subprocess.run([sys.executable, "-m", "pipeline", "check", path, "--set", "stages.detector.params.mode=spin"],
+                        capture_output=True, text=True, timeout=60)
+    assert ok.returncode == 0, ok.stderr
+
+
+def test_the_shipped_graphs_check() -> None:
+    root = Path(__file__).parents[2] / "profiles"
+    for path in sorted(root.glob("*.yaml")):
+        check_graph(load_graph(path), str(path))
+
+
+def test_run_short_forms_need_a_stage_that_takes_them(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = write_graph(tmp_path, toy_chain())
+    assert main(["run", path, "--limit", "2", "--out", str(tmp_path / "run")]) == 2
+    assert f"--limit: no stage of {path} takes a param 'limit'" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()  # refused before anything started

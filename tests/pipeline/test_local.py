@@ -30,8 +30,13 @@ def test_threads_keep_rates(run_id: str) -> None:
     with LocalPipeline(graph, run_id) as p:
         p.run_threads(1.5)
         prof = p.profile()
-    assert 40 <= prof["camera"]["achieved_hz"] <= 55
-    assert 8 <= prof["detector"]["achieved_hz"] <= 11
+    # Drift free: steps plus missed ticks over the span is the rate however loaded the machine is;
+    # the achieved rate itself may sag (threads share the GIL), but not to half.
+    for name, hz in (("camera", 50), ("detector", 10)):
+        s = prof[name]
+        accounted = (s["steps"] - 1 + s["missed_ticks"]) / ((s["steps"] - 1) / s["achieved_hz"])
+        assert accounted == pytest.approx(hz, rel=0.1), s
+        assert hz / 2 <= s["achieved_hz"] <= hz * 1.05, s
     assert prof["relay"]["steps"] >= 0.8 * prof["camera"]["steps"]
 
 

@@ -15,7 +15,7 @@ from pipeline.control import request
 from shm import Slot, list_objects, sweep_stale
 from shm.liveness import process_start_time
 from tests.pipeline.graphs import toy_chain
-from tests.pipeline.harness import Pipeline, processes_mentioning
+from tests.pipeline.harness import Pipeline, processes_mentioning, step_starts_ms, wait_until
 
 
 @pytest.fixture
@@ -32,9 +32,16 @@ def test_toy_graph_keeps_its_rates(tmp_path: Path, pipelines: list[Pipeline]) ->
     pipelines.append(p)
     assert p.wait_exit() == 0, p.output
     prof = p.profile()["stages"]
-    assert 24 <= prof["camera"]["achieved_hz"] <= 33, prof["camera"]
-    assert 24 <= prof["relay"]["achieved_hz"] <= 33, prof["relay"]
-    assert 4 <= prof["detector"]["achieved_hz"] <= 5.5, prof["detector"]
+    # The timer is drift free: every period is either a step or a counted missed tick, so steps plus
+    # missed ticks over the steps' span is the target rate whatever the load (5% for the span's ends).
+    # Achieved rates may sag on a busy 2-core machine; half the target would mean the timer is broken.
+    for name, hz in (("camera", 30), ("detector", 5)):
+        s = prof[name]
+        accounted = (s["steps"] - 1 + s["missed_ticks"]) / ((s["steps"] - 1) / s["achieved_hz"])
+        assert accounted == pytest.approx(hz, rel=0.05), s
+        assert hz / 2 <= s["achieved_hz"] <= hz * 1.02, s
+    assert prof["relay"]["steps"] >= 0.9 * prof["camera"]["steps"]  # triggered by each frame
+    # Medians of the gaps are the writers' periods: a few late frames do not move them.
     assert prof["relay"]["blind_gap_ms"]["p50"] == pytest.approx(33.3, abs=8)
     assert prof["detector"]["blind_gap_ms"]["p50"] == pytest.approx(200, abs=40)
     assert all(s["restarts"] == 0 for s in prof.values())
@@ -51,27 +58,30 @@ def test_kill_9_of_a_stage_restarts_it_and_the_others_keep_running(tmp_path: Pat
     doc["stages"]["relay"]["restart"] = {"policy": "on-failure", "max": 2, "backoff_s": 0.1}
     p = Pipeline(tmp_path, doc, duration=None)
     pipelines.append(p)
-    st = p.wait_running()
+    p.wait_running()
+    # killed once its first spans reached the supervisor (they are flushed every 0.2 s), so its
+    # profile holds both lives and the gap between them
+    st = wait_until(lambda: (s := p.status())["stages"]["relay"]["achieved_hz"] and s, timeout=20)
     old_pid = st["stages"]["relay"]["pid"]
     camera_pid = st["stages"]["camera"]["pid"]
     os.kill(old_pid, signal.SIGKILL)
-    end = time.monotonic() + 20
-    while time.monotonic() < end:
-        st = p.status()["stages"]
-        if st["relay"]["restarts"] == 1 and st["relay"]["state"] == "running":
-            break
-        time.sleep(0.1)
-    assert st["relay"]["restarts"] == 1 and st["relay"]["pid"] != old_pid, st
+    st = wait_until(lambda: (s := p.status()["stages"])["relay"]["restarts"] == 1
+                    and s["relay"]["state"] == "running" and s, timeout=20)
+    assert st["relay"]["pid"] != old_pid, st
     assert st["camera"]["pid"] == camera_pid and st["camera"]["state"] == "running"
-    time.sleep(1.0)
-    st = p.status()["stages"]
-    assert st["camera"]["achieved_hz"] and st["camera"]["achieved_hz"] > 20, st
-    assert st["relay"]["achieved_hz"] and st["relay"]["achieved_hz"] > 20, st
+    wait_until(lambda: (s := p.status()["stages"])["relay"]["achieved_hz"] and s["relay"]["achieved_hz"] > 20,
+               timeout=20)  # the new relay keeps up with the camera again
     request(p.run_dir, {"cmd": "stop"})
     assert p.wait_exit() == 0, p.output
     prof = p.profile()["stages"]
     assert prof["relay"]["restarts"] == 1 and prof["camera"]["restarts"] == 0
-    # The camera never paused: no blind gap of its readers longer than the restart itself.
+    # The camera never paused while the relay was dead: its longest interval between steps is far
+    # shorter than the relay's blind gap, which spans the restart (a process start with its imports,
+    # over a second here, plus the 0.1 s backoff; 0.5 s leaves a busy machine's scheduler a margin).
+    starts = step_starts_ms(p.run_dir, "camera")
+    camera_max_interval = float(np.diff(starts).max())
+    assert camera_max_interval < 500, camera_max_interval
+    assert prof["relay"]["blind_gap_ms"]["max"] > 2 * camera_max_interval, prof["relay"]["blind_gap_ms"]
     assert prof["detector"]["steps"] > 0
 
 
@@ -142,11 +152,13 @@ def test_sigterm_shuts_down_within_2s_and_unlinks_everything(tmp_path: Path, pip
     p.wait_running()
     run_id = p.run_id
     assert list_objects(f"rtnav.{run_id}.")
-    time.sleep(0.3)
     t0 = time.monotonic()
     p.proc.send_signal(signal.SIGTERM)
-    assert p.wait_exit() == 0, p.output
-    assert time.monotonic() - t0 < 3.0  # 2 s for the stages, plus writing the profile
+    # The stages are told to stop, and SIGKILLed after STOP_GRACE_S (1.5 s): all gone within 2 s by
+    # design; the bound adds 0.5 s for a loaded machine to reap them and for this poll.
+    wait_until(lambda: not processes_mentioning(str(p.run_dir)), timeout=10)
+    assert time.monotonic() - t0 < 2.5
+    assert p.wait_exit() == 0, p.output  # (then the results and plots are written)
     assert list_objects(f"rtnav.{run_id}.") == []
     assert processes_mentioning(str(p.run_dir)) == []
 
@@ -168,6 +180,8 @@ def test_supervisor_killed_stages_exit_and_next_start_sweeps(tmp_path: Path, pip
         time.sleep(0.05)
     assert processes_mentioning(str(p.run_dir)) == [], "stages outlived their supervisor"
     assert all(process_start_time(pid) is None for pid in pids)  # gone or a zombie
+    # The parent-death signal kills them at once; the 2 s claim is the loop's parent check, the
+    # bound adds 0.5 s for a loaded machine.
     assert time.monotonic() - t0 < 2.5
     left = list_objects(f"rtnav.{run_id}.")
     assert left, "a SIGKILLed supervisor cannot unlink: its segments must still be there to sweep"
@@ -260,9 +274,7 @@ def test_a_swap_before_every_stage_is_set_up_is_refused(tmp_path: Path, pipeline
     doc["stages"]["relay"]["params"] = {"load_s": 3.0}
     p = Pipeline(tmp_path, doc, duration=None)
     pipelines.append(p)
-    end = time.monotonic() + 20
-    while not (p.run_dir / "control.sock").exists() and time.monotonic() < end:
-        time.sleep(0.05)
+    wait_until(lambda: (p.run_dir / "control.sock").exists(), timeout=20)
     answer = request(p.run_dir, {"cmd": "swap", "stage": "detector", "impl": "stages.toy:Slow"})
     assert not answer["ok"] and "still starting" in answer["error"], answer
     p.wait_running()

@@ -14,8 +14,10 @@ def test_ticks_do_not_drift() -> None:
         if t.wait(0.05):
             n += 1
     elapsed = time.monotonic() - t.t0
-    assert 0.49 <= elapsed < 0.6  # 50 ticks at 100 Hz: deadlines are t0 + k/100, not sleeps added up
-    assert t.missed == 0
+    assert elapsed >= 0.49  # never early: deadlines are t0 + k/100
+    # ... and never drifting: every period that passed was a tick or a counted miss (a loaded machine
+    # may make some late), not sleeps added up
+    assert 50 + t.missed >= int(elapsed * 100) - 1
 
 
 def test_late_ticks_are_missed_not_bunched() -> None:

@@ -12,6 +12,8 @@ from stages.sim.episodes import write_split
 from stages.sim.generate import TARGETS, generate
 from tests.pipeline.harness import Pipeline, processes_mentioning
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def episode_file(tmp_path_factory: pytest.TempPathFactory) -> str:

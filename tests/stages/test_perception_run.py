@@ -13,6 +13,8 @@ from stages.sim.generate import TARGETS, generate
 from stages.sim.scene import CATEGORIES
 from tests.pipeline.harness import Pipeline, processes_mentioning
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def episode_file(tmp_path_factory: pytest.TempPathFactory) -> str:
