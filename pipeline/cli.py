@@ -15,6 +15,7 @@ from pipeline.checks import check_graph
 from pipeline.control import request
 from pipeline.errors import UserError
 from pipeline.graph import Graph, load_graph
+from pipeline.impl import ImplError, resolve_impl
 from pipeline.profile import format_table
 from pipeline.results import format_results
 from pipeline.runfolder import new_run_dir, read_json, resolve_run
@@ -36,8 +37,7 @@ def short_form_overrides(path: str, args: argparse.Namespace, sets: list[str]) -
         value = getattr(args, flag, None)
         if value is None:
             continue
-        takers = [name for name, d in graph.stages.items()
-                  if param in _params_of(d.impl)]
+        takers = [name for name, d in graph.stages.items() if param in _params_of(d.impl)]
         if not takers:
             raise UserError(f"--{flag}: no stage of {path} takes a param {param!r}")
         extra += [f"stages.{name}.params.{param}={value}" for name in takers]
@@ -45,8 +45,6 @@ def short_form_overrides(path: str, args: argparse.Namespace, sets: list[str]) -
 
 
 def _params_of(impl: str) -> set[str]:
-    from pipeline.impl import ImplError, resolve_impl
-
     try:
         return set(resolve_impl(impl).Params.model_fields)
     except ImplError:
