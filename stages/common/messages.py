@@ -68,6 +68,7 @@ class CmdMeta(Meta):
     step: int  # the state step this command was computed from (older ones are dropped)
     index: int  # the episode it is for
     action: Action | None = None  # a discrete action instead of the (v, w, pitch rate) array
+    reason: str = ""  # why (a STOP's reason becomes the episode's end reason: "found", "explored")
 
 
 class OraclePathMeta(EpisodeTag):
@@ -119,23 +120,45 @@ class GoalMeta(EpisodeTag):
     reason: str = ""
 
 
+VlmKind = Literal["synonyms", "choose", "verify"]
+VlmError = Literal["expired", "superseded", "malformed", "refused", "timeout", "unavailable", "backend"]
+
+
 class VlmRequestMeta(Meta):
-    id: int
-    kind: Literal["synonyms", "choose", "verify"]
-    text: str
+    """A question for the VLM stage. `candidates` are what to choose among (choose: one description
+    per frontier) or the one thing to verify (verify: a description of the candidate object);
+    `points` their world (x, z), which only the `oracle` stand-in reads (a real VLM sees the image
+    or the description)."""
+
+    id: int = Field(ge=0)
+    kind: VlmKind
+    index: int  # the episode it is for
+    target: str  # the goal category, as the episode names it
+    text: str = ""  # extra context for the prompt (what the robot has seen so far)
     candidates: list[str] = []
-    deadline_ns: int  # CLOCK_MONOTONIC; an answer after it is not served
+    points: list[tuple[float, float]] = []
+    deadline_ns: int  # CLOCK_MONOTONIC; a request still unanswered then is answered `expired`
 
 
 class VlmAnswerMeta(Meta):
     id: int
-    kind: Literal["synonyms", "choose", "verify"]
-    result: str | None = None
-    p_yes: float | None = Field(default=None, ge=0, le=1)
-    choice: int | None = None
-    probs: list[float] = []
-    latency_ms: float = Field(ge=0)
-    error: Literal["expired", "superseded", "malformed", "refused", "timeout", "unavailable"] | None = None
+    kind: VlmKind
+    index: int
+    synonyms: list[str] = []  # synonyms: the aliases proposed and confirmed
+    p_yes: float | None = Field(default=None, ge=0, le=1)  # verify: P(yes) / (P(yes) + P(no))
+    choice: int | None = None  # choose: the index of the chosen candidate
+    probs: list[float] = []  # choose: a probability per candidate
+    latency_ms: float = Field(ge=0)  # from the request's stamp to the answer
+    backend: str = ""
+    error: VlmError | None = None  # set: the fields above are the defined fallback, not an answer
+
+
+class TruthMeta(EpisodeTag):
+    """Privileged: where the episode's goal objects really are (for the `oracle` VLM stand-in only)."""
+
+    category: str
+    objects: list[tuple[float, float]]  # world (x, z) of each goal object's centre
+    radius_m: float  # a candidate this close to one of them is the target
 
 
 POSE = Array("float64", (4,))  # x, z, yaw, pitch
@@ -158,3 +181,4 @@ OBJECTS = Port(meta=ObjectsMeta)
 GOAL = Port(meta=GoalMeta)
 VLM_REQUESTS = Port(meta=VlmRequestMeta, kind="ring")
 VLM_ANSWERS = Port(meta=VlmAnswerMeta, kind="ring")
+TRUTH = Port(meta=TruthMeta)
