@@ -109,15 +109,27 @@ class MapObject(Meta):
 class ObjectsMeta(EpisodeTag):
     objects: list[MapObject]
     total: int = Field(ge=0)
+    target_labels: list[str] = []  # the detector's labels that match the episode's target
 
 
 class GoalMeta(EpisodeTag):
-    """What the planner asks of navigation: go to (x, z), or spin, or stop."""
+    """What the planner asks of navigation: go to (x, z), spin in place, stop the episode, or wait."""
 
+    id: int = Field(ge=0)  # a new id for each new goal; navigation's status names it
     kind: Literal["point", "spin", "stop", "idle"]
     x: float = 0.0
     z: float = 0.0
+    tolerance_m: float = Field(default=0.1, gt=0)  # arrived within this of the (snapped) point
     reason: str = ""
+
+
+class NavStatusMeta(EpisodeTag):
+    """Navigation's report on the goal it follows."""
+
+    goal_id: int
+    state: Literal["idle", "following", "arrived", "unreachable", "recovering", "spinning", "stopped"]
+    remaining_m: float = 0.0
+    replans: int = 0
 
 
 VlmKind = Literal["synonyms", "choose", "verify"]
@@ -179,6 +191,7 @@ MAP = Port(arrays={n: Array("bool", ("S", "S")) for n in ("obstacles", "explored
 FRONTIERS = Port(arrays={"waypoints": Array("float64", ("F", 2))}, meta=FrontiersMeta)
 OBJECTS = Port(meta=ObjectsMeta)
 GOAL = Port(meta=GoalMeta)
+NAV_STATUS = Port(meta=NavStatusMeta)
 VLM_REQUESTS = Port(meta=VlmRequestMeta, kind="ring")
 VLM_ANSWERS = Port(meta=VlmAnswerMeta, kind="ring")
 TRUTH = Port(meta=TruthMeta)

@@ -27,6 +27,9 @@ from stages.mapping.projection import back_project
 
 
 class MapperParams(StageParams):
+    # VLFM's band (0.61-0.88 m) suits HM3D's noisy floors; over clean floors a lower start catches the
+    # low furniture (beds, toilets, low tables) the robot would otherwise drive into
+    min_obstacle_height: float = Field(default=0.61, ge=0)
     px_per_m: float = Field(default=20.0, gt=0)
     max_points: int = Field(default=3000, ge=100)  # per detection mask, subsampled for the graph
 
@@ -40,7 +43,8 @@ class MapperStage(Stage):
     def setup(self, ctx: StageContext) -> None:
         cv2.setNumThreads(max(1, ctx.threads))  # OpenCV's own pool fights the other stages otherwise
         self.p: MapperParams = ctx.params
-        self.cfg = MapConfig(size_px=ctx.dims["S"], px_per_m=self.p.px_per_m)
+        self.cfg = MapConfig(size_px=ctx.dims["S"], px_per_m=self.p.px_per_m,
+                             min_obstacle_height=self.p.min_obstacle_height)
         self.capacity = ctx.dims["F"]
         self.episode: int | None = None
         self.episode_id = ""
@@ -55,6 +59,7 @@ class MapperStage(Stage):
         self.graph = ObjectGraph(GraphConfig(max_depth=cam.max_depth, camera_height=cam.height))
         self.last_detections = -1
         self.detection_messages = 0
+        self.target_labels: list[str] = []
         self.off_map = False
 
     def step(self, inputs: Inputs) -> Outputs | None:
@@ -77,6 +82,7 @@ class MapperStage(Stage):
         if dets is not None and dets.frame_id != self.last_detections and dets.meta.index == self.episode:
             self.last_detections = dets.frame_id
             self.detection_messages += 1
+            self.target_labels = list(dets.meta.target_labels)
             self.fold_detections(dets)
         cfg = self.map.cfg
         fronts = extract_frontiers(self.map.explored, self.map.obstacles, cfg, navigable=self.map.navigable,
@@ -94,7 +100,7 @@ class MapperStage(Stage):
                        m.MapMeta(**tag, origin_xz=cfg.origin_xz, px_per_m=cfg.px_per_m)),
             "frontiers": Out({"waypoints": wp}, m.FrontiersMeta(**tag, n=len(lengths), lengths_m=lengths,
                                                                 total=len(fronts))),
-            "objects": Out({}, m.ObjectsMeta(**tag, **self._objects_meta(pose))),
+            "objects": Out({}, m.ObjectsMeta(**tag, **self._objects_meta(pose), target_labels=self.target_labels)),
         }
 
     def _objects_meta(self, pose: np.ndarray) -> dict:

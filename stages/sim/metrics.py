@@ -92,6 +92,7 @@ class EpisodeMetrics:
     idle_s: float = 0.0  # sim time with no motion commanded
     drive_s: float = 0.0  # ... driving forward
     turn_s: float = 0.0  # ... turning or tilting in place
+    end_reason: str = ""  # "stop" (with the agent's reason: "stop: found", "stop: explored"), "timeout"
     detection_fps: float | None = None  # filled by agents that detect (not the simulator's to know)
     vlm_calls: int | None = None
 
@@ -102,13 +103,13 @@ class EpisodeMetrics:
 def score_episode(*, episode_id: str, scene_id: str, object_category: str, called_stop: bool, dtg_m: float,
                   success_distance: float, d0: float, path_m: float, completion_s: float, collisions: int,
                   t_star_turn_aware_s: float, idle_s: float = 0.0, drive_s: float = 0.0,
-                  turn_s: float = 0.0) -> EpisodeMetrics:
+                  turn_s: float = 0.0, end_reason: str = "") -> EpisodeMetrics:
     """Success is Stop called with DTG below the success distance (habitat-lab's definition)."""
     ok = called_stop and dtg_m <= success_distance
     t_ref = t_star_reference(d0)
     return EpisodeMetrics(episode_id, scene_id, object_category, ok, spl(ok, d0, path_m), dtg_m,
                           sct(ok, completion_s, t_ref), sct(ok, completion_s, t_star_turn_aware_s), completion_s,
-                          path_m, collisions, t_ref, t_star_turn_aware_s, idle_s, drive_s, turn_s)
+                          path_m, collisions, t_ref, t_star_turn_aware_s, idle_s, drive_s, turn_s, end_reason)
 
 
 def aggregate(results: Sequence[EpisodeMetrics]) -> dict[str, float | int]:

@@ -19,17 +19,18 @@ from stages.sim.metrics import EpisodeMetrics, score_episode, t_star_turn_aware
 from stages.sim.render import CameraConfig, Frame, Renderer
 from stages.sim.scene import CATEGORY_ID, Scene
 
-EPISODE_LIMIT_S = 500.0
+EPISODE_LIMIT_S = 500.0  # ObjectNav's budget in `real`: 500 s of sim time
 DEFAULT_LIMITS = RobotLimits()
 
 
 class Simulator:
     def __init__(self, scene: Scene, grid: NavGrid, camera: CameraConfig, limits: RobotLimits = DEFAULT_LIMITS,
-                 threads: int = 0, success_distance: float = 0.1):
+                 threads: int = 0, success_distance: float = 0.1, time_limit_s: float = EPISODE_LIMIT_S):
         self.scene = scene
         self.grid = grid
         self.limits = limits
         self.success_distance = success_distance  # HM3D-v1's 0.1 m by default
+        self.time_limit_s = time_limit_s
         self.renderer = Renderer(scene, camera, threads)
         self.episode: Episode | None = None
 
@@ -66,11 +67,19 @@ class Simulator:
         self.steps = 0
         self.idle_s = self.drive_s = self.turn_s = 0.0
         self.called_stop = False
+        self.timed_out = False
+        self.end_reason = ""
         return self.pose
 
     @property
     def done(self) -> bool:
-        return self.called_stop or self.sim_time >= EPISODE_LIMIT_S
+        if not self.called_stop and not self.timed_out and self.sim_time >= self.time_limit_s:
+            self.timed_out, self.end_reason = True, "timeout"
+        return self.called_stop or self.timed_out
+
+    def time_out(self) -> None:
+        """The episode's budget ran out (the sim stage counts actions in `sync`)."""
+        self.timed_out, self.end_reason = True, "timeout"
 
     def apply(self, cmd: Command) -> bool:
         """One fixed step with `cmd`; True if the motion was blocked (a collision)."""
@@ -87,8 +96,9 @@ class Simulator:
         self.steps += 1
         return collided
 
-    def stop(self) -> None:
+    def stop(self, reason: str = "") -> None:
         self.called_stop = True
+        self.end_reason = f"stop: {reason}" if reason else "stop"
 
     def dtg(self) -> float:
         return self.grid.distance_at(self.goal_field, self.pose.x, self.pose.z)
@@ -105,4 +115,5 @@ class Simulator:
                              success_distance=self.success_distance, d0=self.d0, path_m=self.path_m,
                              completion_s=completion_s, collisions=self.collisions,
                              t_star_turn_aware_s=self.t_star_turn, idle_s=round(self.idle_s, 3),
-                             drive_s=round(self.drive_s, 3), turn_s=round(self.turn_s, 3))
+                             drive_s=round(self.drive_s, 3), turn_s=round(self.turn_s, 3),
+                             end_reason=self.end_reason or ("timeout" if self.timed_out else ""))

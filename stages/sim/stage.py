@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 
 import numpy as np
@@ -49,6 +50,10 @@ class SimParams(StageParams):
     max_depth: float = 5.0
     camera_hz: float = Field(default=10.0, gt=0, le=30)
     success_distance: float = Field(default=0.1, gt=0)
+    max_episode_s: float = Field(default=500.0, gt=0)  # `real`: the budget in sim seconds
+    max_actions: int = Field(default=500, ge=1)  # `sync`: the budget in commands applied
+    cmd_timeout_s: float | None = Field(default=None, gt=0)  # `real`: a velocity command older than this
+    # is not applied (the robot stops), as a base controller's watchdog does
     agent: str = "unknown"  # recorded in the results
 
 
@@ -57,7 +62,7 @@ class SimStage(Stage):
 
     Params = SimParams
     reads = {"cmd": m.CMD}
-    writes = {"state": m.STATE, "obs": m.OBS, "oracle_path": m.ORACLE_PATH.optional()}
+    writes = {"state": m.STATE, "obs": m.OBS, "oracle_path": m.ORACLE_PATH.optional(), "truth": m.TRUTH.optional()}
 
     @classmethod
     def dims(cls, params: BaseModel) -> dict[str, int]:
@@ -96,7 +101,8 @@ class SimStage(Stage):
             if key not in self.sims:
                 scene = dataclasses.replace(cached_scene(e.scene_id), floor_y=key[1])
                 self.sims[key] = Simulator(scene, navgrid_of(scene, self.limits.radius), self.camera, self.limits,
-                                           threads=ctx.threads, success_distance=p.success_distance)
+                                           threads=ctx.threads, success_distance=p.success_distance,
+                                           time_limit_s=p.max_episode_s)
             self.sims[key].check(e)  # refuse a bad episode now, not halfway through the run
         self._next_episode()
 
@@ -112,6 +118,9 @@ class SimStage(Stage):
         self.command = Command()
         self.primitive: Primitive | None = None
         self.wall0: float | None = None  # the episode's clock starts at its first tick
+        self.cmd_ns = 0  # when the held velocity command was written
+        self.stale_cmd = False
+        self.actions = 0
         self.publish_path = True
         self.fresh = True  # a new episode's first state goes out without waiting for a command
         self.collided = False
@@ -156,11 +165,13 @@ class SimStage(Stage):
         if cmd.index != self.index or cmd.step <= self.last_cmd_step:
             return False  # stale: computed from an older state, or for another episode
         self.last_cmd_step = cmd.step
+        self.cmd_ns = msg.write_ns
+        self.actions += 1
         if cmd.action is not None:
             act = Action[cmd.action]
             self.command = Command()
             if act is Action.STOP:
-                self.sim.stop()
+                self.sim.stop(cmd.reason)
             self.primitive = None if act in (Action.STOP, Action.IDLE) else Primitive(act, self.sim.pose)
             self._moved = 0.0
             return True
@@ -175,8 +186,18 @@ class SimStage(Stage):
         return True
 
     def _advance(self) -> None:
-        """One 1/30 s step: the held primitive's next command, or the held velocity command."""
+        """One 1/30 s step: the held primitive's next command, or the held velocity command (unless
+        the command watchdog finds it too old: then the robot stands still)."""
         cmd = self.command
+        timeout = self.ctx.params.cmd_timeout_s
+        if timeout is not None and not self.sync and self.primitive is None:
+            stale = time.monotonic_ns() - self.cmd_ns > timeout * 1e9
+            if stale and not self.stale_cmd:
+                self.ctx.log.warning("episode %s: no command for %.2f s: the robot stops", self.sim.episode.episode_id,
+                                     timeout)
+            self.stale_cmd = stale
+            if stale:
+                cmd = Command()
         if self.primitive is not None:
             nxt = self.primitive.command(self.sim.pose, self._moved)
             if nxt is None:
@@ -200,6 +221,8 @@ class SimStage(Stage):
                         self._advance()  # a discrete action runs to its end: the world waited
                 else:
                     self._advance()
+                if self.actions >= self.ctx.params.max_actions and not self.sim.done:
+                    self.sim.time_out()  # the action budget is spent: that was the last one applied
             render = True
         else:
             now = time.monotonic()
@@ -219,6 +242,15 @@ class SimStage(Stage):
             self._end_episode()
         return out
 
+    def _truth(self) -> m.TruthMeta:
+        """Privileged: where the goal objects are, for the `oracle` VLM stand-in."""
+        e = self.sim.episode
+        by_id = {o.object_id: o for o in self.sim.scene.objects}
+        radius = max((math.hypot(by_id[g.object_id].size[0], by_id[g.object_id].size[2]) / 2
+                      for g in e.goals if g.object_id in by_id), default=0.5)
+        return m.TruthMeta(index=self.index, episode=e.episode_id, category=e.object_category,
+                           objects=[(g.position[0], g.position[2]) for g in e.goals], radius_m=round(radius + 0.3, 3))
+
     def _outputs(self, render: bool) -> Outputs:
         s, e = self.sim, self.sim.episode
         state = m.StateMeta(step=self.step_id, index=self.index, episode=e.episode_id, scene=e.scene_id,
@@ -235,7 +267,9 @@ class SimStage(Stage):
             path[: len(pts)] = np.asarray(pts)
             out["oracle_path"] = Out({"path": path}, m.OraclePathMeta(index=self.index, episode=e.episode_id,
                                                                       n=len(pts)))
-            self.publish_path = False
+        if self.publish_path and "truth" in self.ctx.channels:
+            out["truth"] = Out({}, self._truth())
+        self.publish_path = False
         out["state"] = Out({"pose": pose}, state, sim_time=s.sim_time, frame_id=self.step_id)
         if render:
             frame = s.render(masks=self.masks)

@@ -1,0 +1,95 @@
+"""The path follower: pure pursuit on a polyline with heading and cross-track terms.
+
+RTNav's real-robot follower (ANCHORS sec. 1): lookahead 0.3-0.9 m growing with the path ahead,
+heading gain 1.0, cross-track gain 0.75, turn in place above 50 deg of heading error, within the
+robot's speed and turn-rate limits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from stages.common.robot import Command, Pose, heading_to, wrap
+
+Point = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class FollowerConfig:
+    v_max: float = 0.25
+    w_max: float = math.radians(30)
+    lookahead_min: float = 0.3
+    lookahead_max: float = 0.9
+    k_heading: float = 1.0
+    k_cross: float = 0.75
+    turn_in_place: float = math.radians(50)
+    arrive_m: float = 0.1  # the end of the path is reached within this
+
+
+@dataclass(frozen=True)
+class Tracking:
+    command: Command
+    remaining_m: float  # along the path, from the closest point to its end
+    cross_track_m: float  # signed, positive when the path is to the robot's left
+    arrived: bool
+
+
+def _closest(path: np.ndarray, p: np.ndarray) -> tuple[int, float, np.ndarray]:
+    """Segment index, its parameter t in [0, 1] and the closest point of the polyline to p."""
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    denom = np.maximum((ab * ab).sum(1), 1e-12)
+    t = np.clip(((p - a) * ab).sum(1) / denom, 0.0, 1.0)
+    q = a + ab * t[:, None]
+    i = int(np.argmin(((q - p) ** 2).sum(1)))
+    return i, float(t[i]), q[i]
+
+
+def _along(path: np.ndarray, i: int, start: np.ndarray, dist: float) -> np.ndarray:
+    """The point `dist` metres along the polyline from `start` on segment i."""
+    cur = start
+    for j in range(i, len(path) - 1):
+        nxt = path[j + 1]
+        seg = float(np.hypot(*(nxt - cur)))
+        if seg >= dist:
+            return cur + (nxt - cur) * (dist / seg if seg > 0 else 0.0)
+        dist -= seg
+        cur = nxt
+    return path[-1]
+
+
+def track(pose: Pose, path: list[Point], cfg: FollowerConfig = FollowerConfig(), bumped: bool = False) -> Tracking:
+    """The command that follows `path` (world x, z points) from `pose`.
+
+    `bumped`: the robot just ran into something (it cannot back up, and a blocked step does not
+    slide): turn in place towards the path further on, round the corner it was cutting.
+    """
+    pts = np.asarray(path, np.float64)
+    p = np.array([pose.x, pose.z])
+    if len(pts) < 2:
+        pts = np.vstack([p, pts[-1] if len(pts) else p])
+    i, _, q = _closest(pts, p)
+    remaining = float(np.hypot(*(pts[i + 1] - q))) + float(np.hypot(*np.diff(pts[i + 1:], axis=0).T).sum())
+    to_end = float(np.hypot(*(pts[-1] - p)))
+    if to_end <= cfg.arrive_m or (remaining <= cfg.arrive_m and to_end <= 2 * cfg.arrive_m):
+        return Tracking(Command(), 0.0, 0.0, True)
+    look = float(np.clip(remaining, cfg.lookahead_min, cfg.lookahead_max))
+    if bumped:
+        far = _along(pts, i, q, min(remaining, 2 * cfg.lookahead_max))
+        err = wrap(heading_to(float(far[0] - p[0]), float(far[1] - p[1])) - pose.yaw)
+        return Tracking(Command(0.0, math.copysign(cfg.w_max, err if abs(err) > 1e-3 else 1.0)), remaining, 0.0,
+                        False)
+    target = _along(pts, i, q, look)
+    d = target - p
+    heading_err = wrap(heading_to(float(d[0]), float(d[1])) - pose.yaw)
+    left = np.array([-math.cos(pose.yaw), math.sin(pose.yaw)])  # yaw grows to the left, facing -z at 0
+    cross = float(np.clip(np.dot(q - p, left), -1.0, 1.0))  # positive when the path is to the left
+    if abs(heading_err) > cfg.turn_in_place:
+        return Tracking(Command(0.0, math.copysign(cfg.w_max, heading_err)), remaining, cross, False)
+    w = cfg.k_heading * heading_err + cfg.k_cross * cross
+    w = float(np.clip(w, -cfg.w_max, cfg.w_max))
+    v = cfg.v_max * max(0.0, math.cos(heading_err)) * min(1.0, to_end / cfg.lookahead_min + 0.2)
+    return Tracking(Command(min(v, cfg.v_max), w), remaining, cross, False)

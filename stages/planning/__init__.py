@@ -1,0 +1,1 @@
+"""Planning: the RTNav decision logic (`policy.py`) and its stage adapter (`stage.py`)."""

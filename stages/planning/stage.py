@@ -1,0 +1,87 @@
+"""The planner stage: RTNav's decision loop (~20 Hz) over the state, the maps' frontiers and object
+graph, navigation's status and the VLM's answers; it writes the goal and the VLM requests.
+
+It never waits for the VLM: requests go out on a ring and answers fold in when they arrive. Every
+decision is appended, with its time, inputs and reason, to `decisions.jsonl` in the run folder.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import IO
+
+import numpy as np
+from pydantic import Field
+
+from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext, StageParams
+from stages.common import messages as m
+from stages.planning.policy import PolicyConfig, Request, RtnavPolicy, View
+
+
+class PlannerParams(StageParams):
+    accept_p_yes: float = Field(default=0.9, ge=0, le=1)  # the paper's 0.90 suits a large VLM
+    reject_p_yes: float = Field(default=0.5, ge=0, le=1)
+    stop_radius_m: float = Field(default=0.8, gt=0)
+    max_choices: int = Field(default=8, ge=2)
+    verify_deadline_s: float = Field(default=8.0, gt=0)
+    choose_deadline_s: float = Field(default=4.0, gt=0)
+
+
+class PlannerStage(Stage):
+    Params = PlannerParams
+    reads = {"state": m.STATE, "frontiers": m.FRONTIERS, "objects": m.OBJECTS, "nav_status": m.NAV_STATUS,
+             "vlm_answers": m.VLM_ANSWERS.optional()}
+    writes = {"goal": m.GOAL, "vlm_requests": m.VLM_REQUESTS.optional()}
+
+    def setup(self, ctx: StageContext) -> None:
+        p: PlannerParams = ctx.params
+        self.policy = RtnavPolicy(PolicyConfig(accept_p_yes=p.accept_p_yes, reject_p_yes=p.reject_p_yes,
+                                               stop_radius_m=p.stop_radius_m, max_choices=p.max_choices,
+                                               verify_deadline_s=p.verify_deadline_s,
+                                               choose_deadline_s=p.choose_deadline_s))
+        self.has_vlm = "vlm_requests" in ctx.channels
+        self.log: IO[str] | None = open(ctx.run_dir / "decisions.jsonl", "a") if ctx.run_dir else None  # noqa: SIM115
+        self.records: list[dict] = []  # kept when there is no run folder (unit tests)
+        self.outbox: list[Request] = []
+
+    def step(self, inputs: Inputs) -> Outputs | None:
+        state = inputs["state"]
+        if state is None or state.meta.done:
+            return None
+        s: m.StateMeta = state.meta
+        now_s = state.write_ns / 1e9
+        fr, ob, nav = inputs["frontiers"], inputs["objects"], inputs["nav_status"]
+        frontiers = []
+        if fr is not None and fr.meta.index == s.index:
+            frontiers = [tuple(p) for p in np.asarray(fr.arrays["waypoints"])[: fr.meta.n].tolist()]
+        objects, labels = ([], []) if ob is None or ob.meta.index != s.index else (ob.meta.objects,
+                                                                                   ob.meta.target_labels)
+        answers = [a.meta for a in inputs.get("vlm_answers") or []]
+        x, z, yaw, _ = (float(v) for v in state.arrays["pose"])
+        view = View(now_s, s.index, s.category, (x, z, yaw), frontiers, objects, labels,
+                    nav.meta if nav is not None and nav.meta.index == s.index else None, answers)
+        self.policy.expire(now_s)
+        decision = self.policy.tick(view)
+        out: Outputs = {"goal": Out({}, decision.goal)}
+        self.outbox += decision.requests
+        self.outbox = [r for r in self.outbox if r.deadline_s > now_s]
+        if self.has_vlm and self.outbox:  # one message per port and step: the rest go next tick (50 ms)
+            req = self.outbox.pop(0)
+            out["vlm_requests"] = Out({}, m.VlmRequestMeta(
+                id=req.id, kind=req.kind, index=s.index, target=s.category, text=req.text,
+                candidates=req.candidates, points=req.points, deadline_ns=int(req.deadline_s * 1e9)))
+        for rec in decision.records:
+            self._write(rec)
+        return out
+
+    def _write(self, rec: dict) -> None:
+        if self.log is None:
+            self.records.append(rec)
+            return
+        self.log.write(json.dumps(rec) + "\n")
+        self.log.flush()
+
+    def teardown(self) -> None:
+        if self.log is not None:
+            self.log.close()
+            self.log = None
