@@ -54,7 +54,7 @@ class NavGrid:
             d = skfmm.distance(masked, dx=self.resolution)
         except ValueError:  # every target is inside an obstacle
             return np.full(self.free.shape, np.inf)
-        out = np.asarray(d.filled(np.inf), dtype=np.float64)
+        out = np.asarray(np.ma.filled(d, np.inf), dtype=np.float64)  # unmasked when nothing is blocked
         out[~self.free] = np.inf
         # skfmm measures from the zero contour, half a cell out from each target cell's centre.
         out = np.where(np.isfinite(out), out + self.resolution / 2, np.inf)

@@ -218,6 +218,7 @@ class RtnavPolicy:
         elif view.now_s - t0 >= cfg.progress_s and self.frontier is not None:
             self._fail_frontier(view, records, "no progress")
             self.progress_anchor = (view.now_s, pos)
+        usable = self._usable(view.frontiers)  # again: a frontier may have been banned just now
         if not usable:
             self.no_frontier_since = self.no_frontier_since if self.no_frontier_since is not None else view.now_s
             if view.now_s - self.no_frontier_since >= cfg.no_frontier_s:
@@ -260,16 +261,21 @@ class RtnavPolicy:
         pos = view.pose[:2]
         asked = {r.object_id for r in self.pending.values() if r.kind == "verify"}
         for o in self._candidates(view):
-            v = self.verdicts.setdefault(o.id, {"rejections": 0, "accepted_at_m": None})
-            if o.id in asked or v["rejections"] >= self.cfg.blacklist_after:
+            v = self._verdict(o.id)
+            if o.id in asked or v["rejections"] >= self.cfg.blacklist_after or view.now_s < v["retry_at"]:
                 continue
             d = _dist(pos, o.goal)
             recheck = (self.target is not None and self.target.id == o.id and self.target_provisional
-                       and d < self.cfg.provisional_m)
+                       and d < self.cfg.provisional_m and v["asked_m"] >= self.cfg.provisional_m)
             if v["accepted_at_m"] is not None and not recheck:
                 continue
             if not (o.confirmed or recheck):
                 continue
+            # the same question to a model at temperature 0 gets the same answer: ask again only
+            # with more evidence (new views) or from much closer
+            if not recheck and v["asked_views"] and o.n_views <= v["asked_views"] and d > v["asked_m"] - 1.0:
+                continue
+            v["asked_views"], v["asked_m"] = o.n_views, d
             others = sorted({p.label for p in view.objects if p.id != o.id
                              and _dist((p.centroid[0], p.centroid[2]), (o.centroid[0], o.centroid[2])) < 2.0})
             desc = (f"a {o.label} (detector score {o.score:.2f}, seen in {o.n_views} views) {d:.1f} m away"
@@ -279,6 +285,10 @@ class RtnavPolicy:
             asked.add(o.id)
             self._record(records, view, "verify", "recheck within 3 m" if recheck else "candidate confirmed",
                          object=o.id, label=o.label, distance_m=round(d, 2))
+
+    def _verdict(self, oid: int) -> dict[str, Any]:
+        return self.verdicts.setdefault(oid, {"rejections": 0, "accepted_at_m": None, "asked_views": 0,
+                                              "asked_m": math.inf, "retry_at": -math.inf})
 
     def _fold_answers(self, view: View, records: list[dict[str, Any]]) -> None:
         for a in view.answers:
@@ -309,8 +319,9 @@ class RtnavPolicy:
     def _fold_verdict(self, view: View, req: Request, a: m.VlmAnswerMeta, records: list[dict[str, Any]]) -> None:
         oid = req.object_id
         assert oid is not None
-        v = self.verdicts.setdefault(oid, {"rejections": 0, "accepted_at_m": None})
-        if a.error is not None or a.p_yes is None:  # never read as yes: asked again when next seen
+        v = self._verdict(oid)
+        if a.error is not None or a.p_yes is None:  # never read as yes: asked again a little later
+            v["asked_views"], v["retry_at"] = 0, view.now_s + 2.0
             self._record(records, view, "verdict_ignored", a.error or "no p_yes", object=oid)
             return
         obj = next((o for o in view.objects if o.id == oid), None)
@@ -354,8 +365,7 @@ class RtnavPolicy:
         else:
             self.near_since = None
         if view.nav is not None and view.nav.goal_id == self.goal.id and view.nav.state == "unreachable":
-            v = self.verdicts.setdefault(cur.id, {"rejections": 0, "accepted_at_m": None})
-            v["rejections"] = self.cfg.blacklist_after
+            self._verdict(cur.id)["rejections"] = self.cfg.blacklist_after
             self._record(records, view, "target_unreachable", "no path to the target", object=cur.id)
             self.target, self.phase, self.frontier = None, "explore", None
 

@@ -1,0 +1,157 @@
+"""RTNav's decision rules, each on hand-made states."""
+
+from __future__ import annotations
+
+import math
+
+from stages.common import messages as m
+from stages.planning.policy import PolicyConfig, RtnavPolicy, View
+
+
+def obj(oid: int, label: str, x: float, z: float, confirmed: bool = True, **kw) -> m.MapObject:
+    fields = dict(id=oid, label=label, score=0.7, centroid=(x, 0.5, z), n_views=3, confirmed=confirmed,
+                  blacklisted=False, provisional=False, goal=(x, z))
+    fields.update(kw)
+    return m.MapObject(**fields)
+
+
+def view(t: float, pose=(0.0, 0.0, 0.0), frontiers=(), objects=(), labels=("couch",), nav=None, answers=()) -> View:
+    return View(t, 0, "couch", pose, list(frontiers), list(objects), list(labels), nav, list(answers))
+
+
+def spun(policy: RtnavPolicy, t0: float = 0.0, pose=(0.0, 0.0)) -> float:
+    """Turn the robot once around in 13 ticks of 30 deg; returns the time after."""
+    t = t0
+    for k in range(14):
+        policy.tick(view(t, (pose[0], pose[1], math.radians(30) * k)))
+        t += 1.0
+    return t
+
+
+def nav(goal_id: int, state: str) -> m.NavStatusMeta:
+    return m.NavStatusMeta(index=0, goal_id=goal_id, state=state)
+
+
+def answer(rid: int, kind: str, **kw) -> m.VlmAnswerMeta:
+    return m.VlmAnswerMeta(id=rid, kind=kind, index=0, latency_ms=100.0, **kw)
+
+
+def test_an_episode_starts_with_a_full_spin() -> None:
+    p = RtnavPolicy()
+    d = p.tick(view(0.0))
+    assert d.goal.kind == "spin" and p.phase == "spin"
+    t = spun(p)
+    assert p.phase == "explore"
+    d = p.tick(view(t, (0.0, 0.0, 0.0), frontiers=[(3.0, 0.0)]))
+    assert d.goal.kind == "point" and (d.goal.x, d.goal.z) == (3.0, 0.0)
+
+
+def test_fallback_prefers_near_frontiers_ahead() -> None:
+    p = RtnavPolicy()
+    t = spun(p)
+    # facing -z: (0, -2) is ahead at 2 m; (2, 0) is to the side at 2 m; (0, 2.5) is behind
+    d = p.tick(view(t, (0.0, 0.0, 0.0), frontiers=[(2.0, 0.0), (0.0, 2.5), (0.0, -2.0)]))
+    assert (d.goal.x, d.goal.z) == (0.0, -2.0)
+    assert [r.kind for r in d.requests] == ["choose"] and len(d.requests[0].candidates) == 3
+
+
+def test_the_current_frontier_is_kept_until_reached_gone_or_unreachable() -> None:
+    p = RtnavPolicy()
+    t = spun(p)
+    first = p.tick(view(t, frontiers=[(0.0, -2.0), (3.0, 0.0)])).goal
+    # a new list with the frontier moved by 0.3 m (< 0.5): kept
+    again = p.tick(view(t + 0.1, frontiers=[(0.0, -2.3), (3.0, 0.0)])).goal
+    assert again.id == first.id
+    # gone from the list: a new one
+    gone = p.tick(view(t + 0.2, frontiers=[(3.0, 0.0)])).goal
+    assert gone.id != first.id and (gone.x, gone.z) == (3.0, 0.0)
+    # navigation says it is unreachable: dropped; twice within 1 m: banned
+    nxt = p.tick(view(t + 0.3, frontiers=[(3.0, 0.0), (0.0, 4.0)], nav=nav(gone.id, "unreachable"))).goal
+    assert (nxt.x, nxt.z) == (3.0, 0.0)  # failed once: still usable
+    last = p.tick(view(t + 0.4, frontiers=[(3.0, 0.0), (0.0, 4.0)], nav=nav(nxt.id, "unreachable"))).goal
+    assert (last.x, last.z) == (0.0, 4.0) and any(math.dist(b, (3.0, 0.0)) < 0.1 for b in p.banned)
+
+
+def test_a_vlm_choice_switches_frontier_and_a_late_or_failed_one_does_not() -> None:
+    p = RtnavPolicy()
+    t = spun(p)
+    d = p.tick(view(t, frontiers=[(0.0, -2.0), (4.0, 0.0)]))
+    req = d.requests[0]
+    chosen = req.points.index((4.0, 0.0))
+    d = p.tick(view(t + 0.5, frontiers=[(0.0, -2.0), (4.0, 0.0)], answers=[answer(req.id, "choose", choice=chosen,
+                                                                                   probs=[0.2, 0.8])]))
+    assert (d.goal.x, d.goal.z) == (4.0, 0.0)
+    p2 = RtnavPolicy()
+    t = spun(p2)
+    d = p2.tick(view(t, frontiers=[(0.0, -2.0), (4.0, 0.0)]))
+    req = d.requests[0]
+    d = p2.tick(view(t + 0.5, frontiers=[(0.0, -2.0), (4.0, 0.0)], answers=[answer(req.id, "choose", error="expired")]))
+    assert (d.goal.x, d.goal.z) == (0.0, -2.0)  # the fallback stands
+
+
+def test_verification_accepts_above_the_threshold_and_approach_stops_near() -> None:
+    p = RtnavPolicy(PolicyConfig(accept_p_yes=0.9))
+    t = spun(p)
+    couch = obj(7, "couch", 0.0, -2.0)
+    d = p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[couch, obj(8, "chair", 1.0, 1.0)]))
+    (verify,) = [r for r in d.requests if r.kind == "verify"]
+    assert verify.object_id == 7 and "couch" in verify.candidates[0]
+    d = p.tick(view(t + 0.1, frontiers=[(5.0, 0.0)], objects=[couch], answers=[answer(verify.id, "verify", p_yes=0.8)]))
+    assert p.target is None  # 0.8 < 0.9: not accepted, not a confident rejection
+    assert p.verdicts[7]["rejections"] == 0
+    d = p.tick(view(t + 0.2, frontiers=[(5.0, 0.0)], objects=[couch]))
+    assert not [r for r in d.requests if r.kind == "verify"]  # the same evidence: not asked again
+    couch = obj(7, "couch", 0.0, -2.0, n_views=4)
+    d = p.tick(view(t + 0.25, frontiers=[(5.0, 0.0)], objects=[couch]))  # a new view: asked again
+    (verify,) = [r for r in d.requests if r.kind == "verify"]
+    d = p.tick(view(t + 0.3, frontiers=[(5.0, 0.0)], objects=[couch],
+                    answers=[answer(verify.id, "verify", p_yes=0.95)]))
+    assert p.phase == "approach" and d.goal.kind == "point" and (d.goal.x, d.goal.z) == (0.0, -2.0)
+    d = p.tick(view(t + 5, pose=(0.0, -1.5, 0.0), frontiers=[(5.0, 0.0)], objects=[couch]))
+    assert d.goal.kind == "stop" and d.goal.reason == "found"
+
+
+def test_three_confident_rejections_blacklist_and_errors_never_count_as_yes() -> None:
+    p = RtnavPolicy()
+    t = spun(p)
+    for k, a in enumerate([dict(p_yes=0.1), dict(error="malformed"), dict(p_yes=0.3), dict(p_yes=0.2)]):
+        couch = obj(7, "couch", 0.0, -2.0, n_views=3 + k)  # more evidence each time
+        d = p.tick(view(t + 3 * k, frontiers=[(5.0, 0.0)], objects=[couch]))
+        (verify,) = [r for r in d.requests if r.kind == "verify"]
+        p.tick(view(t + 3 * k + 0.5, frontiers=[(5.0, 0.0)], objects=[couch],
+                    answers=[answer(verify.id, "verify", **a)]))
+        assert p.target is None
+    assert p.verdicts[7]["rejections"] == 3
+    couch = obj(7, "couch", 0.0, -2.0, n_views=9)
+    d = p.tick(view(t + 20, frontiers=[(5.0, 0.0)], objects=[couch]))
+    assert not [r for r in d.requests if r.kind == "verify"]  # blacklisted: never asked again
+
+
+def test_a_target_accepted_from_afar_is_verified_again_up_close() -> None:
+    p = RtnavPolicy()
+    t = spun(p)
+    couch = obj(7, "couch", 0.0, -5.0)
+    d = p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[couch]))
+    (verify,) = d.requests[-1:]
+    p.tick(view(t + 0.1, frontiers=[(5.0, 0.0)], objects=[couch], answers=[answer(verify.id, "verify", p_yes=0.97)]))
+    assert p.target_provisional  # seen from 5 m
+    d = p.tick(view(t + 5, pose=(0.0, -4.5, 0.0), frontiers=[(5.0, 0.0)], objects=[couch]))
+    assert d.goal.kind == "point"  # no stop while provisional, however close
+    (recheck,) = [r for r in d.requests if r.kind == "verify"]
+    d = p.tick(view(t + 6, pose=(0.0, -4.5, 0.0), frontiers=[(5.0, 0.0)], objects=[couch],
+                    answers=[answer(recheck.id, "verify", p_yes=0.2)]))
+    assert p.target is None and p.phase == "explore"  # rejected up close: back to exploring
+
+
+def test_no_progress_bans_the_frontier_and_no_frontier_ends_explored() -> None:
+    p = RtnavPolicy()
+    t = spun(p)
+    d = p.tick(view(t, frontiers=[(0.0, -3.0), (4.0, 0.0)]))
+    first = (d.goal.x, d.goal.z)
+    d = p.tick(view(t + 21, frontiers=[(0.0, -3.0), (4.0, 0.0)]))  # 21 s without moving
+    assert (d.goal.x, d.goal.z) != first and any(math.dist(b, first) < 0.1 for b in p.banned)
+    t += 22
+    for k in range(60):  # no frontier at all: spin again after 5 s, then stop as explored
+        d = p.tick(view(t + k * 0.5, pose=(4.0, 0.0, math.radians(30) * k)))
+    assert d.goal.kind == "stop" and d.goal.reason == "explored"
+    assert p.spins == 2
