@@ -108,6 +108,7 @@ class StageContext:
     channels: dict[str, str] = field(default_factory=dict)  # port -> channel name
     finished: str | None = None
     results: dict[str, Any] | None = None  # the last `write_results` document
+    rows: list[tuple[str, dict[str, Any]]] = field(default_factory=list)  # what `write_record` wrote
     loop_stats: Callable[[], dict[str, int]] = field(default=lambda: {"steps": 0, "missed_ticks": 0})
 
     @staticmethod
@@ -138,6 +139,19 @@ class StageContext:
         tmp = folder / f".{self.name}.json.tmp"
         tmp.write_text(json.dumps(doc, indent=1))
         tmp.replace(folder / f"{self.name}.json")
+
+    def write_record(self, table: str, key: int | str, fields: Mapping[str, Any]) -> None:
+        """One row of a per-item table (e.g. `episodes`, keyed by the episode index) with this stage's
+        figures: appended to `RUN/records/<table>/<stage>.jsonl`; at the end of the run every stage's
+        rows are joined by key into `RUN/<table>.jsonl`, so each stage reports what it knows."""
+        row = {"key": key, **fields}
+        self.rows.append((table, row))
+        if self.run_dir is None:
+            return
+        folder = self.run_dir / "records" / table
+        folder.mkdir(parents=True, exist_ok=True)
+        with open(folder / f"{self.name}.jsonl", "a") as f:
+            f.write(json.dumps(row) + "\n")
 
     @classmethod
     def for_test(cls, stage_cls: type[Stage], params: Mapping[str, Any] | BaseModel | None = None,

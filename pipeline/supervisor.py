@@ -38,7 +38,7 @@ from pipeline.internal import (
     trace_channel,
 )
 from pipeline.profile import achieved_hz, chrome_trace, stage_profile
-from pipeline.results import merge_results
+from pipeline.results import merge_records, merge_results
 from pipeline.runfolder import run_id_for, write_json
 from shm import Ring, Slot, sweep_stale
 
@@ -457,6 +457,7 @@ class Supervisor:
             p["missed_ticks_pct"] = round(100 * p["missed_ticks"] / total, 3) if p["target_hz"] and total else None
         write_json(self.run_dir / "profile.json", profile)
         write_json(self.run_dir / "trace.json", chrome_trace(spans, self.t0_ns))
+        merge_records(self.run_dir)
         summary = {**merge_results(self.run_dir), "graph": self.graph_file, "mode": self.graph.clock,
                    "duration_s": round(wall_s, 3),
                    "startup_s": round(self.startup_s, 3) if self.startup_s is not None else None,

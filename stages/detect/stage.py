@@ -85,6 +85,7 @@ class DetectStage(Stage):
             self.detector.detect(FrameInput(np.zeros((ctx.dims["H"], ctx.dims["W"], 3), np.uint8)))
         self.episode: int | None = None
         self.target_labels: tuple[str, ...] = ()
+        self.stamps: list[int] = []  # write times of the frames detected on, this episode
 
     def _new_episode(self, category: str) -> None:
         if self.detector.name == "owlv2":
@@ -105,8 +106,10 @@ class DetectStage(Stage):
             return None
         meta: m.ObsMeta = obs.meta
         if meta.index != self.episode:
+            self._report()
             self.episode = meta.index
             self._new_episode(meta.category)
+        self.stamps.append(obs.write_ns)
         a = obs.arrays
         frame = FrameInput(np.asarray(a["rgb"]), np.asarray(a["depth"]), a.get("instance"), a.get("category"))
         det = self.detector.detect(frame)
@@ -139,6 +142,19 @@ class DetectStage(Stage):
         return {"boxes": boxes, "scores": scores, "masks": masks, "depth": frame.depth,  # copied once, by publishing
                 "pose": pose}
 
+    def _report(self) -> None:
+        """The episode's detection figures: unique frames per second and the blind gap p95."""
+        if self.episode is None or len(self.stamps) < 2:
+            self.stamps = []
+            return
+        t = np.asarray(self.stamps, np.float64) / 1e9
+        gaps_ms = np.diff(t) * 1e3
+        self.ctx.write_record("episodes", self.episode, {
+            "detection_fps": round((len(t) - 1) / (t[-1] - t[0]), 3) if t[-1] > t[0] else None,
+            "detector_frames": len(t), "detector_blind_gap_p95_ms": round(float(np.percentile(gaps_ms, 95)), 1)})
+        self.stamps = []
+
     def teardown(self) -> None:
+        self._report()
         self.detector = None  # type: ignore[assignment]
 

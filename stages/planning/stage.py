@@ -43,6 +43,10 @@ class PlannerStage(Stage):
         self.log: IO[str] | None = open(ctx.run_dir / "decisions.jsonl", "a") if ctx.run_dir else None  # noqa: SIM115
         self.records: list[dict] = []  # kept when there is no run folder (unit tests)
         self.outbox: list[Request] = []
+        self.episode: int | None = None
+        self.calls: dict[str, int] = {}
+        self.latencies: list[float] = []
+        self.vlm_errors: dict[str, int] = {}
 
     def step(self, inputs: Inputs) -> Outputs | None:
         state = inputs["state"]
@@ -57,6 +61,14 @@ class PlannerStage(Stage):
         objects, labels = ([], []) if ob is None or ob.meta.index != s.index else (ob.meta.objects,
                                                                                    ob.meta.target_labels)
         answers = [a.meta for a in inputs.get("vlm_answers") or []]
+        if s.index != self.episode:
+            self._report()
+            self.episode = s.index
+        for a in answers:
+            if a.index == s.index:
+                self.latencies.append(a.latency_ms)
+                if a.error:
+                    self.vlm_errors[a.error] = self.vlm_errors.get(a.error, 0) + 1
         x, z, yaw, _ = (float(v) for v in state.arrays["pose"])
         view = View(now_s, s.index, s.category, (x, z, yaw), frontiers, objects, labels,
                     nav.meta if nav is not None and nav.meta.index == s.index else None, answers)
@@ -67,6 +79,7 @@ class PlannerStage(Stage):
         self.outbox = [r for r in self.outbox if r.deadline_s > now_s]
         if self.has_vlm and self.outbox:  # one message per port and step: the rest go next tick (50 ms)
             req = self.outbox.pop(0)
+            self.calls[req.kind] = self.calls.get(req.kind, 0) + 1
             out["vlm_requests"] = Out({}, m.VlmRequestMeta(
                 id=req.id, kind=req.kind, index=s.index, target=s.category, text=req.text,
                 candidates=req.candidates, points=req.points, deadline_ns=int(req.deadline_s * 1e9)))
@@ -81,7 +94,18 @@ class PlannerStage(Stage):
         self.log.write(json.dumps(rec) + "\n")
         self.log.flush()
 
+    def _report(self) -> None:
+        """The episode's VLM figures: calls by kind, answer latency p50/p95, errors by kind."""
+        if self.episode is not None:
+            lat = np.asarray(self.latencies) if self.latencies else None
+            self.ctx.write_record("episodes", self.episode, {
+                "vlm_calls": dict(self.calls), "vlm_errors": dict(self.vlm_errors),
+                "vlm_latency_p50_ms": round(float(np.percentile(lat, 50)), 1) if lat is not None else None,
+                "vlm_latency_p95_ms": round(float(np.percentile(lat, 95)), 1) if lat is not None else None})
+        self.calls, self.latencies, self.vlm_errors = {}, [], {}
+
     def teardown(self) -> None:
+        self._report()
         if self.log is not None:
             self.log.close()
             self.log = None

@@ -93,8 +93,7 @@ class EpisodeMetrics:
     drive_s: float = 0.0  # ... driving forward
     turn_s: float = 0.0  # ... turning or tilting in place
     end_reason: str = ""  # "stop" (with the agent's reason: "stop: found", "stop: explored"), "timeout"
-    detection_fps: float | None = None  # filled by agents that detect (not the simulator's to know)
-    vlm_calls: int | None = None
+    # detection_fps, vlm_calls, ...: the stages that know them add them to the run's episodes.jsonl
 
     def to_json(self) -> dict:
         return asdict(self)

@@ -5,7 +5,8 @@ stays active until a newer arrives; commands computed from an older state than t
 are dropped, by step id) and publishes the state; RGB-D is rendered and published at `camera_hz`.
 `sync`: the world waits: a tick without a new command does nothing; a new command is applied for
 one step (velocities) or to its end (a discrete action), then the state and a fresh frame go out.
-Each finished episode is one line of `episodes.jsonl` in the run folder, and the aggregate so far
+Each finished episode is a record of the `episodes` table (joined with what the other stages know of
+it into the run folder's `episodes.jsonl`), and the aggregate so far
 (with the sim's own missed ticks) goes out through the results hook; after the last episode the
 stage ends the run.
 """
@@ -13,7 +14,6 @@ stage ends the run.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
 
@@ -130,10 +130,7 @@ class SimStage(Stage):
         completion = self.sim.sim_time if self.sync else time.monotonic() - (self.wall0 or time.monotonic())
         metrics = self.sim.score(completion)
         self.results.append(metrics)
-        run_dir = self.ctx.run_dir
-        if run_dir is not None:
-            with open(run_dir / "episodes.jsonl", "a") as f:
-                f.write(json.dumps(metrics.to_json()) + "\n")
+        self.ctx.write_record("episodes", self.index, metrics.to_json())
         self._write_results()
         if self.index + 1 >= len(self.episodes):
             self.ctx.finish(f"{len(self.results)} episodes done")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from pipeline.results import format_results, merge_results
+from pipeline.results import format_results, merge_records, merge_results
 from pipeline.stage import Column, Stage, StageContext
 from tests.pipeline.graphs import toy_chain
 from tests.pipeline.harness import Pipeline
@@ -39,3 +39,18 @@ def test_profile_json_read_back_has_missed_ticks_pct(tmp_path: Path) -> None:
     assert relay["missed_ticks_pct"] is None  # a triggered stage has no ticks to miss
     summary = json.loads((p.run_dir / "summary.json").read_text())
     assert summary["columns"] == [] and "episodes" not in summary  # a graph without a scoring stage
+
+
+def test_records_of_every_stage_are_joined_by_key(tmp_path: Path) -> None:
+    sim = StageContext.for_test(Stage, name="sim", run_dir=tmp_path)
+    det = StageContext.for_test(Stage, name="detector", run_dir=tmp_path)
+    sim.write_record("episodes", 1, {"success": True})
+    det.write_record("episodes", 0, {"detection_fps": 4.0})
+    sim.write_record("episodes", 0, {"success": False})
+    det.write_record("episodes", 1, {"detection_fps": 2.0})
+    det.write_record("episodes", 1, {"detection_fps": 3.0})  # restarted: reports again, the last one counts
+    with open(tmp_path / "records" / "episodes" / "detector.jsonl", "a") as f:
+        f.write('{"key": 2, "detec')  # a line cut short by a kill
+    assert merge_records(tmp_path) == ["episodes"]
+    rows = [json.loads(ln) for ln in (tmp_path / "episodes.jsonl").read_text().splitlines()]
+    assert rows == [{"success": False, "detection_fps": 4.0}, {"success": True, "detection_fps": 3.0}]

@@ -1,0 +1,69 @@
+"""The sim stage on plain messages: the command watchdog, the episode budgets and the end reasons."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.stage import received
+from stages.common import messages as m
+from stages.sim.episodes import write_split
+from stages.sim.generate import TARGETS, generate
+from stages.sim.stage import SimStage
+
+
+@pytest.fixture(scope="module")
+def episode_file(tmp_path_factory: pytest.TempPathFactory) -> str:
+    out = tmp_path_factory.mktemp("episodes")
+    return str(write_split(out, "val_mini", generate(seed=9, scenes=1, per_scene=2), list(TARGETS)))
+
+
+def cmd(step: int, v: float = 0.25, w: float = 0.0, action: str | None = None, reason: str = "", age_s: float = 0.0):
+    msg = received({"cmd": np.array([v, w, 0.0])}, m.CmdMeta(step=step, index=0, action=action, reason=reason))
+    msg.write_ns -= int(age_s * 1e9)
+    return msg
+
+
+def sim(episode_file: str, tmp_path: Path, clock: str = "real", **params) -> SimStage:
+    return SimStage.for_test({"episodes": episode_file, "width": 32, "height": 24, **params}, {"P": 256},
+                             clock=clock, rate_hz=30, run_dir=tmp_path)
+
+
+def test_a_stale_velocity_command_stops_the_robot(episode_file: str, tmp_path: Path) -> None:
+    s = sim(episode_file, tmp_path, cmd_timeout_s=0.5)
+    s.step({"cmd": None})
+    s.step({"cmd": cmd(1, w=0.5)})  # fresh: applied
+    yaw = s.sim.pose.yaw
+    time.sleep(0.04)
+    s.step({"cmd": None})
+    assert s.sim.pose.yaw != yaw and not s.stale_cmd
+    s.cmd_ns -= int(1e9)  # the nav stage went silent a second ago
+    yaw = s.sim.pose.yaw
+    time.sleep(0.04)
+    s.step({"cmd": None})
+    assert s.stale_cmd and s.sim.pose.yaw == yaw  # held still, not turning blind
+
+
+def test_stop_with_a_reason_and_a_sync_budget_of_actions(episode_file: str, tmp_path: Path) -> None:
+    s = sim(episode_file, tmp_path)
+    s.step({"cmd": None})
+    s.step({"cmd": cmd(1, action="STOP", reason="explored")})
+    assert s.results[-1].end_reason == "stop: explored" and not s.results[-1].success
+    s = sim(episode_file, tmp_path / "b", clock="sync", max_actions=3)
+    s.step({"cmd": None})
+    for k in range(1, 4):
+        s.step({"cmd": cmd(k, w=0.5)})
+    assert s.results[-1].end_reason == "timeout" and s.index == 1  # three actions and the episode is over
+    rows = [r for t, r in s.ctx.rows if t == "episodes"]
+    assert [r["key"] for r in rows] == [0] and rows[0]["end_reason"] == "timeout"
+
+
+def test_a_real_episode_times_out_on_its_budget(episode_file: str, tmp_path: Path) -> None:
+    s = sim(episode_file, tmp_path, max_episode_s=0.1)
+    s.step({"cmd": None})
+    time.sleep(0.15)  # the world's clock runs while nobody commands: 0.15 s > the 0.1 s budget
+    s.step({"cmd": None})
+    assert s.results[-1].end_reason == "timeout"
