@@ -123,6 +123,7 @@ class RtnavPolicy:
         self.no_frontier_since: float | None = None
         self.near_since: float | None = None
         self.stopped = False
+        self.nav_seen: tuple[int, str] | None = None
 
     def _record(self, out: list[dict[str, Any]], view: View, kind: str, reason: str, **inputs: Any) -> None:
         out.append({"t": round(view.now_s, 3), "index": view.index, "phase": self.phase, "kind": kind,
@@ -144,6 +145,10 @@ class RtnavPolicy:
             self._record(records, view, "episode", "new episode: spin", category=view.category)
         if self.stopped:
             return Decision(self.goal, requests, records)
+        if view.nav is not None and (view.nav.goal_id, view.nav.state) != self.nav_seen:
+            self.nav_seen = (view.nav.goal_id, view.nav.state)
+            self._record(records, view, "nav", view.nav.state, goal=view.nav.goal_id, pose=[round(v, 2) for v in
+                                                                                           view.pose])
         self._fold_answers(view, records)
         self._verify_candidates(view, requests, records)
         if self.phase == "spin":

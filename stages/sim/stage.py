@@ -42,6 +42,7 @@ COLUMNS = [Column("episodes", "episodes", "d"), Column("success_rate", "SR", ".3
 class SimParams(StageParams):
     episodes: str = ""  # the episode file (`run --episodes FILE` sets it)
     limit: int | None = Field(default=None, ge=1)  # at most this many episodes (`run --limit N`)
+    first: int = Field(default=0, ge=0)  # skip the episodes before this one (0-based, in file order)
     width: int = Field(default=640, ge=8)
     height: int = Field(default=480, ge=8)
     hfov_deg: float = Field(default=79.0, gt=0, lt=180)
@@ -73,7 +74,7 @@ class SimStage(Stage):
         if not p.episodes:
             raise UserError(f"stage {ctx.name}: no episodes (give `run --episodes FILE` or "
                             f"--set stages.{ctx.name}.params.episodes=FILE)")
-        self.episodes: list[Episode] = read_episodes(p.episodes)
+        self.episodes: list[Episode] = read_episodes(p.episodes)[p.first:]
         if p.limit:
             self.episodes = self.episodes[: p.limit]
         if not self.episodes:
