@@ -111,9 +111,11 @@ class NavGrid:
         ok = (rows >= 0) & (rows < self.free.shape[0]) & (cols >= 0) & (cols < self.free.shape[1])
         return bool(ok.all() and self.free[rows, cols].all())
 
-    def shortest_polyline(self, field: np.ndarray, start: tuple[float, float]) -> list[tuple[float, float]]:
-        """The descent path pulled taut: each point joined to the farthest later point in sight, so
-        the result is the straight segments a robot would drive, not a staircase of cells."""
+    def shortest_polyline(self, field: np.ndarray, start: tuple[float, float],
+                          clearance: float = 0.02) -> list[tuple[float, float]]:
+        """The descent path pulled taut: each point joined to the farthest later point in sight (the
+        segment widened by `clearance` on free cells), so the result is the straight segments a
+        robot would drive, not a staircase of cells."""
         cells = self.path(field, start)
         if len(cells) < 3:
             return cells
@@ -121,7 +123,7 @@ class NavGrid:
         i = 0
         while i < len(cells) - 1:
             j = len(cells) - 1
-            while j > i + 1 and not self.line_of_sight(cells[i], cells[j]):
+            while j > i + 1 and not self.line_of_sight(cells[i], cells[j], clearance):
                 j -= 1
             out.append(cells[j])
             i = j

@@ -65,7 +65,8 @@ def track(pose: Pose, path: list[Point], cfg: FollowerConfig = FollowerConfig(),
     """The command that follows `path` (world x, z points) from `pose`.
 
     `bumped`: the robot just ran into something (it cannot back up, and a blocked step does not
-    slide): turn in place towards the path further on, round the corner it was cutting.
+    slide): turn in place towards the path just ahead, then creep along it, round the corner it was
+    cutting with its lookahead.
     """
     pts = np.asarray(path, np.float64)
     p = np.array([pose.x, pose.z])
@@ -77,10 +78,12 @@ def track(pose: Pose, path: list[Point], cfg: FollowerConfig = FollowerConfig(),
     if to_end <= cfg.arrive_m or (remaining <= cfg.arrive_m and to_end <= 2 * cfg.arrive_m):
         return Tracking(Command(), 0.0, 0.0, True)
     look = float(np.clip(remaining, cfg.lookahead_min, cfg.lookahead_max))
-    if bumped:
-        far = _along(pts, i, q, min(remaining, 2 * cfg.lookahead_max))
-        err = wrap(heading_to(float(far[0] - p[0]), float(far[1] - p[1])) - pose.yaw)
-        return Tracking(Command(0.0, math.copysign(cfg.w_max, err if abs(err) > 1e-3 else 1.0)), remaining, 0.0,
+    if bumped:  # creep along the path's next few centimetres, facing them first: the corner is right here
+        near = _along(pts, i, q, min(remaining, cfg.lookahead_min / 2))
+        err = wrap(heading_to(float(near[0] - p[0]), float(near[1] - p[1])) - pose.yaw)
+        if abs(err) > math.radians(8):
+            return Tracking(Command(0.0, math.copysign(min(cfg.w_max, abs(err) / 0.2), err)), remaining, 0.0, False)
+        return Tracking(Command(cfg.v_max / 2, float(np.clip(err / 0.5, -cfg.w_max, cfg.w_max))), remaining, 0.0,
                         False)
     target = _along(pts, i, q, look)
     d = target - p

@@ -77,7 +77,8 @@ def snap(grid: NavGrid, p: Point, radius_m: float) -> Point | None:
 
 def plan_path(navigable: np.ndarray, frame: MapFrame, start: Point, goal: Point,
               margins_m: tuple[float, ...] = (3.0, 8.0), start_snap_m: float = 1.0,
-              goal_snap_m: float = 1.0, clearance_m: float = 0.05) -> tuple[list[Point] | None, str]:
+              goal_snap_m: float = 1.0, clearance_m: float = 0.05,
+              taut_clearance_m: float = 0.1) -> tuple[list[Point] | None, str]:
     """A drivable polyline from `start` to (the navigable point nearest) `goal`, and why not if None:
     "start blocked" (the robot stands where the map has no free cell near it) or "unreachable".
 
@@ -93,7 +94,7 @@ def plan_path(navigable: np.ndarray, frame: MapFrame, start: Point, goal: Point,
             return None, "unreachable"
         field = grid.distance_field([g])
         if np.isfinite(grid.distance_at(field, *s)):
-            path = grid.shortest_polyline(field, s)
+            path = grid.shortest_polyline(field, s, taut_clearance_m)  # corners cut with room to spare
             if path:
                 return ([start, *path] if path[0] != start else path), "ok"
     return None, "unreachable"

@@ -46,6 +46,13 @@ def test_a_goal_behind_turns_in_place_first() -> None:
     assert t.command.v > 0.2 and t.command.w < 0  # the path is to the right: turn right
 
 
-def test_after_a_bump_it_turns_towards_the_path_further_on() -> None:
-    t = track(Pose(0.0, 0.0, 0.0), [(0.0, 0.0), (0.0, -0.5), (-2.0, -0.5)], bumped=True)
-    assert t.command.v == 0.0 and t.command.w > 0  # the path bends left: turn left in place
+def test_after_a_bump_it_faces_the_path_just_ahead_then_creeps() -> None:
+    # facing -x (yaw 90 deg), the path goes -z then -x: the lookahead point is ahead-left, but the
+    # next centimetres of the path are to the right: face them first
+    path = [(0.0, 0.0), (0.0, -0.5), (-2.0, -0.5)]
+    t = track(Pose(0.0, 0.0, math.radians(90)), path)
+    assert t.command.v > 0 or t.command.w != 0
+    t = track(Pose(0.0, 0.0, math.radians(90)), path, bumped=True)
+    assert t.command.v == 0.0 and t.command.w < 0
+    t = track(Pose(0.0, 0.0, math.radians(0)), path, bumped=True)  # facing along the path: creep
+    assert 0 < t.command.v < FollowerConfig().v_max
