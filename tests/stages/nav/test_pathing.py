@@ -23,8 +23,9 @@ def room_with_wall(door: bool = True) -> np.ndarray:
 def test_the_path_goes_through_the_door() -> None:
     path, why = plan_path(room_with_wall(), FRAME, (-3.0, -2.0), (-3.0, 2.0))
     assert why == "ok" and path[0] == (-3.0, -2.0) and np.hypot(path[-1][0] + 3.0, path[-1][1] - 2.0) < 0.1
-    crossing = [p for a, b in itertools.pairwise(path) for p in (a, b) if abs(p[1]) < 0.5]
-    assert crossing and all(1.9 <= p[0] <= 3.1 for p in crossing), path  # it crossed z = 0 in the door
+    crossings = [a[0] + (b[0] - a[0]) * (0 - a[1]) / (b[1] - a[1])
+                 for a, b in itertools.pairwise(path) if (a[1] < 0) != (b[1] < 0)]
+    assert len(crossings) == 1 and 2.0 <= crossings[0] <= 3.0, path  # it crossed the wall in the door
     assert sum(np.hypot(b[0] - a[0], b[1] - a[1]) for a, b in itertools.pairwise(path)) > 8.0
 
 
