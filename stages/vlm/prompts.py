@@ -1,0 +1,91 @@
+"""Every prompt the VLM stage sends, in one place.
+
+`PAPER_*` are the seed paper's appendix prompts verbatim (for an image-capable model; kept for
+reference and for a future image payload). The `*_TEXT` templates are what the stage sends today:
+the request ring carries no image, so the planner describes in words what the image would show
+(detector and object-graph labels, scores, distances, competing labels), and a small text model
+needs the question at the end and a one-word answer asked for explicitly. Each yes/no prompt keeps
+the parts shared between candidates first, so an in-process model reuses their evaluation.
+"""
+
+from __future__ import annotations
+
+PAPER_SYNONYMS = (
+    "Given one indoor object, return a Python list containing zero to two common, unambiguous alternative "
+    "names for exactly the same visible physical object. Do not return rooms, associated objects, or "
+    "explanations. Object: {target}"
+)
+
+PAPER_SYNONYM_CHECK = (
+    "A robot is asked to search for: {target}, the indoor object, in a navigation task. It detected the "
+    "object {candidate}. The detector is not perfect: it might label the target as the candidate if they "
+    "are visually similar, but it might also label an incorrect object as the candidate if only a small "
+    "part looks similar. Consider the user's intent in indoor object navigation. Would the user be "
+    "satisfied with {candidate}? Respond with exactly one word: yes or no."
+)
+
+PAPER_FRONTIER = (
+    "You are a navigation selector. Reply with only one allowed integer and no words.\n\n"
+    "You are selecting a frontier for ObjectNav.\n\nTarget: {target}\n\n"
+    "Each numbered panel is an independent candidate. Red numbers, lines, and arrows are navigation "
+    "overlays, not scene objects. The arrow indicates the candidate direction.\n\n"
+    "Choose the candidate with the highest expected progress toward the target:\n"
+    "- Prefer most semantically relevant direction if there is one.\n"
+    "- Otherwise, prefer open, traversable areas that has high potential leading to a semantically "
+    "plausible room;\n- Avoid walls, closed doors, dead ends, stairs;\n\n"
+    "Return exactly one valid direction number between 1-{n} and no other text."
+)
+
+PAPER_VERIFY = (
+    "Look at the object inside the red bounding box.\nQuestion: is this object a {target}?\n"
+    "Note: similar-looking objects may include {competing_label}.\n"
+    "Answer yes only if the boxed object is clearly the target object.\nReturn exactly one word: yes or no."
+)
+
+# --- what the stage sends (text only) ---------------------------------------------------------------
+
+SYNONYMS_TEXT = PAPER_SYNONYMS  # already text only: a list of names is generated, not one token
+
+SYNONYM_CHECK_TEXT = PAPER_SYNONYM_CHECK  # one call per candidate name; text only as it stands
+
+FRONTIER_TEXT = (
+    "A robot is exploring a home to find a {target}. {context}"
+    "It considers one direction to explore next. What the robot sees in that direction: {candidate}\n"
+    "Prefer a direction that is semantically relevant to a {target} or leads to a room where a {target} "
+    "is usually found; avoid walls, closed doors and dead ends.\n"
+    "Question: is this direction a good way to find the {target}? Answer with one word: yes or no."
+)
+
+VERIFY_TEXT = (
+    "A robot is looking for a {target}. Its object detector reports: {candidate}\n{context}"
+    "Answer yes only if the reported object is clearly a {target}.\n"
+    "Question: is this object a {target}? Answer with one word: yes or no."
+)
+
+
+def _context(text: str) -> str:
+    text = text.strip()
+    return f"{text}\n" if text else ""
+
+
+def verify_prompt(target: str, candidate: str, text: str = "") -> str:
+    return VERIFY_TEXT.format(target=_name(target), candidate=candidate.strip(), context=_context(text))
+
+
+def frontier_prompt(target: str, candidate: str, text: str = "") -> str:
+    """One frontier judged on its own (yes/no): the choice is the best-scored candidate, so any number
+    of candidates works and the answer is not one digit token (the reference's cap at 9)."""
+    return FRONTIER_TEXT.format(target=_name(target), candidate=candidate.strip(), context=_context(text))
+
+
+def synonyms_prompt(target: str) -> str:
+    return SYNONYMS_TEXT.format(target=_name(target))
+
+
+def synonym_check_prompt(target: str, candidate: str) -> str:
+    return SYNONYM_CHECK_TEXT.format(target=_name(target), candidate=_name(candidate))
+
+
+def _name(label: str) -> str:
+    """'tv_monitor' -> 'tv monitor': the episode's category as words."""
+    return " ".join(label.replace("_", " ").split())
