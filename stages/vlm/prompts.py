@@ -63,27 +63,77 @@ VERIFY_TEXT = (
 )
 
 
+# --- few-shot completion prompts for a small base model (the local Gemma 3 270M) ------------------
+# It has no chat template and ignores instructions (it answered "yes" to every instruction prompt
+# above, p_yes 0.79-0.94 for true and false alike); after two answered examples it follows the
+# "Answer: Yes/No" pattern (yes+no mass 0.8-0.9) and separates true from false (probe.py).
+
+FEWSHOT_VERIFY = (
+    "Question: The robot sees a sofa (score 0.6), 2 m ahead. Is it a couch?\nAnswer: Yes\n\n"
+    "Question: The robot sees a lamp (score 0.5), 1 m ahead. Is it a bed?\nAnswer: No\n\n"
+    "Question: The robot sees a television (score 0.7), 3 m ahead. Is it a tv?\nAnswer: Yes\n\n"
+    "Question: The robot sees a sink (score 0.6), 1 m ahead. Is it a toilet?\nAnswer: No\n\n"
+    "{context}Question: The robot sees {candidate}. Is it a {target}?\nAnswer:"
+)
+
+FEWSHOT_FRONTIER = (
+    "Question: The robot looks for a toilet. In one direction it sees: a small room with a sink and tiles. "
+    "Is that a good way to find a toilet?\nAnswer: Yes\n\n"
+    "Question: The robot looks for a bed. In one direction it sees: a kitchen with a refrigerator. "
+    "Is that a good way to find a bed?\nAnswer: No\n\n"
+    "Question: The robot looks for a tv. In one direction it sees: a living room with a couch. "
+    "Is that a good way to find a tv?\nAnswer: Yes\n\n"
+    "Question: The robot looks for a couch. In one direction it sees: a wall, a dead end. "
+    "Is that a good way to find a couch?\nAnswer: No\n\n"
+    "{context}Question: The robot looks for a {target}. In one direction it sees: {candidate}. "
+    "Is that a good way to find a {target}?\nAnswer:"
+)
+
+FEWSHOT_SYNONYM_CHECK = (
+    "Question: Is a sofa the same kind of object as a couch?\nAnswer: Yes\n\n"
+    "Question: Is a pillow the same kind of object as a bed?\nAnswer: No\n\n"
+    "Question: Is a television the same kind of object as a tv?\nAnswer: Yes\n\n"
+    "Question: Is a sink the same kind of object as a toilet?\nAnswer: No\n\n"
+    "Question: Is a {candidate} the same kind of object as a {target}?\nAnswer:"
+)
+
+FEWSHOT_SYNONYMS = (
+    "Other names for the same indoor object, as a Python list.\n"
+    "Object: couch\nNames: ['sofa']\n\nObject: tv\nNames: ['television', 'tv monitor']\n\n"
+    "Object: toilet\nNames: []\n\nObject: {target}\nNames:"
+)
+
+STYLES = ("instruct", "fewshot")
+
+
 def _context(text: str) -> str:
     text = text.strip()
     return f"{text}\n" if text else ""
 
 
-def verify_prompt(target: str, candidate: str, text: str = "") -> str:
-    return VERIFY_TEXT.format(target=_name(target), candidate=candidate.strip(), context=_context(text))
+def verify_prompt(target: str, candidate: str, text: str = "", style: str = "instruct") -> str:
+    t = VERIFY_TEXT if style == "instruct" else FEWSHOT_VERIFY
+    return t.format(target=_name(target), candidate=_desc(candidate), context=_context(text))
 
 
-def frontier_prompt(target: str, candidate: str, text: str = "") -> str:
+def frontier_prompt(target: str, candidate: str, text: str = "", style: str = "instruct") -> str:
     """One frontier judged on its own (yes/no): the choice is the best-scored candidate, so any number
     of candidates works and the answer is not one digit token (the reference's cap at 9)."""
-    return FRONTIER_TEXT.format(target=_name(target), candidate=candidate.strip(), context=_context(text))
+    t = FRONTIER_TEXT if style == "instruct" else FEWSHOT_FRONTIER
+    return t.format(target=_name(target), candidate=_desc(candidate), context=_context(text))
 
 
-def synonyms_prompt(target: str) -> str:
-    return SYNONYMS_TEXT.format(target=_name(target))
+def synonyms_prompt(target: str, style: str = "instruct") -> str:
+    return (SYNONYMS_TEXT if style == "instruct" else FEWSHOT_SYNONYMS).format(target=_name(target))
 
 
-def synonym_check_prompt(target: str, candidate: str) -> str:
-    return SYNONYM_CHECK_TEXT.format(target=_name(target), candidate=_name(candidate))
+def synonym_check_prompt(target: str, candidate: str, style: str = "instruct") -> str:
+    t = SYNONYM_CHECK_TEXT if style == "instruct" else FEWSHOT_SYNONYM_CHECK
+    return t.format(target=_name(target), candidate=_name(candidate))
+
+
+def _desc(text: str) -> str:
+    return text.strip().rstrip(".")
 
 
 def _name(label: str) -> str:

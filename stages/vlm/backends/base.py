@@ -58,6 +58,7 @@ class Backend:
     inline = False  # True: cheap, answered in the stage's own step (the oracle stand-in)
     concurrency = 1  # jobs in flight at once
     synonym_keep = 0.5  # a checked synonym is kept above this p_yes
+    style = "instruct"  # the prompts' style (prompts.STYLES): instructions, or few-shot for a base model
 
     def p_yes(self, prompt: str, job: Job) -> float:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -70,14 +71,14 @@ class Backend:
         if r.kind == "verify":
             if not r.candidates:
                 raise VlmFailure("refused", f"verify request {r.id} has no candidate to verify")
-            return Result(p_yes=self.p_yes(prompts.verify_prompt(r.target, r.candidates[0], r.text), job))
+            return Result(p_yes=self.p_yes(prompts.verify_prompt(r.target, r.candidates[0], r.text, self.style), job))
         if r.kind == "choose":
             if not r.candidates:
                 raise VlmFailure("refused", f"choose request {r.id} has no candidates")
             scores = []
             for cand in r.candidates:  # one yes/no per candidate: any number of them, no digit tokens
                 job.check()
-                scores.append(self.p_yes(prompts.frontier_prompt(r.target, cand, r.text), job))
+                scores.append(self.p_yes(prompts.frontier_prompt(r.target, cand, r.text, self.style), job))
             choice, probs = choice_from_scores(scores)
             return Result(choice=choice, probs=probs)
         return self.synonyms(job)
@@ -87,12 +88,12 @@ class Backend:
         (yes/no), keep those above `synonym_keep`; `probs` holds every candidate's p_yes."""
         r = job.request
         if not r.candidates:
-            text = self.generate(prompts.synonyms_prompt(r.target), job, max_tokens=self.synonym_tokens)
+            text = self.generate(prompts.synonyms_prompt(r.target, self.style), job, max_tokens=self.synonym_tokens)
             return Result(synonyms=parse_alias_list(text, r.target))
         probs = []
         for cand in r.candidates:
             job.check()
-            probs.append(self.p_yes(prompts.synonym_check_prompt(r.target, cand), job))
+            probs.append(self.p_yes(prompts.synonym_check_prompt(r.target, cand, self.style), job))
         keep = [c for c, p in zip(r.candidates, probs, strict=True) if p > self.synonym_keep]
         return Result(synonyms=keep, probs=probs)
 

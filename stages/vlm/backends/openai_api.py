@@ -39,6 +39,7 @@ class OpenAIConfig(BaseModel):
     concurrency: int = Field(default=1, ge=1, le=16)  # requests in flight at once (vLLM batches them)
     synonym_max_tokens: int = Field(default=32, ge=4)
     synonym_keep: float = Field(default=0.5, ge=0, le=1)
+    prompt_style: Literal["instruct", "fewshot"] = "instruct"
     jpeg_quality: int = Field(default=90, ge=10, le=100)
 
 
@@ -60,6 +61,7 @@ class OpenAIBackend(Backend):
         self.openai = openai
         self.concurrency = cfg.concurrency
         self.synonym_keep = cfg.synonym_keep
+        self.style = cfg.prompt_style
         self.synonym_tokens = cfg.synonym_max_tokens
         # no retries of the client's own (it would back off for seconds past the deadline): ours below
         self.client = openai.OpenAI(base_url=cfg.base_url, api_key=cfg.api_key, timeout=cfg.timeout_s, max_retries=0)
