@@ -195,7 +195,9 @@ class VlmService:
         for f in self.flights:
             f.job.cancelled.set()
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)  # a running call ends at its deadline
+            # an in-process model must finish its current eval before it is freed (one call, ~0.2 s);
+            # a remote call is left to end on its own (its timeout, at most the deadline): teardown is quick
+            self._pool.shutdown(wait=self.backend.in_process, cancel_futures=True)
         self.backend.close()
 
 

@@ -57,6 +57,7 @@ class Backend:
     name = "base"
     inline = False  # True: cheap, answered in the stage's own step (the oracle stand-in)
     concurrency = 1  # jobs in flight at once
+    in_process = False  # True: the model lives in this process (close() waits for its running call)
     synonym_keep = 0.5  # a checked synonym is kept above this p_yes
     style = "instruct"  # the prompts' style (prompts.STYLES): instructions, or few-shot for a base model
 

@@ -5,9 +5,9 @@ A yes/no question is one `eval()` of a few-shot completion prompt (the packaged 
 base model, which follows answered examples, not instructions: prompts.py) and the last token's
 logits: p_yes = P(yes) / (P(yes) + P(no)), each word's probability summed over its single-token
 variants (yes, Yes, YES, with and without the leading space). `create_completion(logprobs=...)`
-would need `logits_all` and cost ~5x more (ANCHORS.md section 5). The tokens shared with the
-previous prompt are kept in the KV cache, so the candidates of one `choose` cost only their own
-words. The alias list is a greedy generation of at most `synonym_max_tokens` tokens.
+would need `logits_all` and cost ~5x more (ANCHORS.md section 5). The few-shot examples are kept
+in the KV cache, so a question costs only its own words. The alias list is a greedy generation
+of at most `synonym_max_tokens` tokens.
 """
 
 from __future__ import annotations
@@ -65,6 +65,7 @@ def default_gguf(pkg) -> Path:
 class LocalBackend(Backend):
     name = "local"
     concurrency = 1  # one model, one context
+    in_process = True
 
     def __init__(self, cfg: LocalConfig, threads: int = 1):
         from llama_cpp import Llama
@@ -96,18 +97,32 @@ class LocalBackend(Backend):
         return TURN.format(prompt=prompt) if self.cfg.chat_format else prompt
 
     def _eval_prompt(self, prompt: str, job: Job) -> np.ndarray:
-        """Evaluate the prompt (reusing the cached prefix); the next token's logits."""
-        tokens = self.llm.tokenize(self._wrap(prompt).encode(), add_bos=True, special=True)
+        """Evaluate the prompt; the next token's logits.
+
+        Always in two `eval()` calls, the header (the text up to the last blank line: the few-shot
+        examples, kept in the KV cache between calls) and the rest. ggml's kernels round differently
+        for different batch sizes (a 150-token batch and 149 + 1 gave p_yes 0.609 and 0.584), so the
+        split must depend on the prompt alone, never on what was asked before, or the same question
+        would get a different p_yes depending on history.
+        """
+        text = self._wrap(prompt)
+        cut = text.rfind("\n\n") + 2 if "\n\n" in text else 0
+        header = self.llm.tokenize(text[:cut].encode(), add_bos=True, special=True) if cut else []
+        tokens = self.llm.tokenize(text.encode(), add_bos=True, special=True)
         if len(tokens) >= self.cfg.n_ctx:
             raise VlmFailure("refused", f"the prompt is {len(tokens)} tokens, the context {self.cfg.n_ctx}")
+        if tokens[: len(header)] != header or len(header) >= len(tokens):
+            header = []  # the header does not tokenize apart from the rest: no reuse, one call
         job.check()
-        keep = 0
-        limit = min(len(self.cached), len(tokens) - 1)  # at least one token is evaluated: its logits
-        while keep < limit and self.cached[keep] == tokens[keep]:
-            keep += 1
-        self.llm.n_tokens = keep
-        self.cached = self.cached[:keep]
-        self.llm.eval(tokens[keep:])
+        if header and self.cached[: len(header)] == header:
+            self.cached = self.cached[: len(header)]
+        else:
+            self.llm.n_tokens, self.cached = 0, []
+            if header:
+                self.llm.eval(header)
+                self.cached = list(header)
+        self.llm.n_tokens = len(self.cached)
+        self.llm.eval(tokens[len(self.cached):])
         self.cached = list(tokens)
         return self._logits()
 
