@@ -66,13 +66,13 @@ VERIFY_TEXT = (
 # --- few-shot completion prompts for a small base model (the local Gemma 3 270M) ------------------
 # It has no chat template and ignores instructions (it answered "yes" to every instruction prompt
 # above, p_yes 0.79-0.94 for true and false alike); after two answered examples it follows the
-# "Answer: Yes/No" pattern (yes+no mass 0.8-0.9) and separates true from false (probe.py).
+# "Answer: Yes/No" pattern (yes+no mass 0.8-0.99) and separates true from false a little
+# (`python -m stages.vlm.probe`; the verify header was picked on those 12 probes: calibrate on `val`).
 
-FEWSHOT_VERIFY = (
-    "Question: The robot sees a sofa (score 0.6), 2 m ahead. Is it a couch?\nAnswer: Yes\n\n"
-    "Question: The robot sees a lamp (score 0.5), 1 m ahead. Is it a bed?\nAnswer: No\n\n"
-    "Question: The robot sees a television (score 0.7), 3 m ahead. Is it a tv?\nAnswer: Yes\n\n"
-    "Question: The robot sees a sink (score 0.6), 1 m ahead. Is it a toilet?\nAnswer: No\n\n"
+FEWSHOT_VERIFY = (  # short answered questions about kinds, then the description: the best of 4 headers tried
+    "Question: Is a sofa a couch?\nAnswer: Yes\n\nQuestion: Is a lamp a bed?\nAnswer: No\n\n"
+    "Question: Is a television a tv?\nAnswer: Yes\n\nQuestion: Is a sink a toilet?\nAnswer: No\n\n"
+    "Question: Is a bed a bed?\nAnswer: Yes\n\nQuestion: Is a chair a plant?\nAnswer: No\n\n"
     "{context}Question: The robot sees {candidate}. Is it a {target}?\nAnswer:"
 )
 

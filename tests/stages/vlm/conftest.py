@@ -52,7 +52,7 @@ class Server:
             self.proc.wait(10)
 
 
-def start_server(gguf: Path, log: Path, port: int | None = None, n_ctx: int = 512, timeout_s: float = 90) -> Server:
+def start_server(gguf: Path, log: Path, port: int | None = None, n_ctx: int = 1024, timeout_s: float = 90) -> Server:
     """Start llama.cpp's OpenAI-compatible server on 127.0.0.1 and wait until it lists its model."""
     port = port or free_port()
     cmd = [sys.executable, "-m", "llama_cpp.server", "--model", str(gguf), "--chat_format", "gemma",

@@ -44,7 +44,7 @@ def test_the_probe_set_separates_on_average(local: LocalBackend) -> None:
     ps = {True: [], False: []}
     for target, desc, truth in PROBES:
         ps[truth].append(ask(local, "verify", target, [desc]).p_yes)
-    assert np.mean(ps[True]) > np.mean(ps[False]) + 0.03
+    assert np.mean(ps[True]) > np.mean(ps[False]) + 0.05  # measured: 0.11 apart
 
 
 def test_reusing_the_cached_prefix_gives_the_fresh_answer(local: LocalBackend, gguf: Path) -> None:
