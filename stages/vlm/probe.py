@@ -2,6 +2,7 @@
 
     python -m stages.vlm.probe                      # the local Gemma model, in process
     python -m stages.vlm.probe --backend openai --base-url http://127.0.0.1:8000/v1
+    python -m stages.vlm.probe --backend openai --endpoint completions --prompt-style fewshot  # llama_cpp.server + Gemma
 
 What the planner needs to set its per-backend acceptance threshold (a start: calibrate on `val`
 episodes). Each line: truth, p_yes, ms, the question's target and description.
@@ -41,6 +42,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--backend", choices=["local", "openai"], default="local")
     ap.add_argument("--base-url", default="http://127.0.0.1:8000/v1")
     ap.add_argument("--model", default="gemma3-270m")
+    ap.add_argument("--endpoint", choices=["chat", "completions"], default="chat")
+    ap.add_argument("--prompt-style", choices=["instruct", "fewshot"], default="instruct")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
@@ -52,7 +55,8 @@ def main(argv: list[str] | None = None) -> None:
     else:
         from stages.vlm.backends.openai_api import OpenAIBackend, OpenAIConfig
 
-        be = OpenAIBackend(OpenAIConfig(base_url=a.base_url, model=a.model, timeout_s=30))
+        be = OpenAIBackend(OpenAIConfig(base_url=a.base_url, model=a.model, timeout_s=30, endpoint=a.endpoint,
+                                        prompt_style=a.prompt_style))
     load_s = time.monotonic() - t0
     rows = []
     for i, (target, desc, truth) in enumerate(PROBES):
