@@ -2,7 +2,7 @@
 
     python -m stages.vlm.probe                      # the local Gemma model, in process
     python -m stages.vlm.probe --backend openai --base-url http://127.0.0.1:8000/v1
-    python -m stages.vlm.probe --backend openai --endpoint completions --prompt-style fewshot  # llama_cpp.server + Gemma
+    python -m stages.vlm.probe --backend openai --endpoint completions --prompt-style fewshot  # llama.cpp + Gemma
 
 What the planner needs to set its per-backend acceptance threshold (a start: calibrate on `val`
 episodes). Each line: truth, p_yes, ms, the question's target and description.
