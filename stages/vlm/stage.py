@@ -3,7 +3,7 @@
 Runs on a timer (e.g. `rate_hz: 20`). Each step hands the ring's new requests (stamped with their
 write time) and the newest `truth` to the service, and publishes at most one answer (the runtime
 writes one message per port per step; a burst drains one per step). The model runs in a worker
-thread, so a step takes well under a millisecond whatever the backend is doing. Figures (calls and
+thread, so a step takes a fraction of a millisecond whatever the backend is doing (p99 ~3 ms here). Figures (calls and
 errors by kind, latency p50/p95, per episode) go to the results hook every `results_every_s`.
 """
 
