@@ -102,6 +102,10 @@ class NavStage(Stage):
                 frame = MapFrame(grid.arrays["navigable"].shape[0], grid.meta.px_per_m, grid.meta.origin_xz)
                 free = self._without_bumps(np.asarray(grid.arrays["navigable"]), frame, s.limits.radius)
                 self.path, self.why = plan_path(free, frame, (x, z), (goal.x, goal.z), clearance_m=self.p.clearance_m)
+                if self.path is None and self.bumps:  # the remembered bumps may wall the robot in: forget them
+                    self.bumps = []
+                    self.path, self.why = plan_path(np.asarray(grid.arrays["navigable"]), frame, (x, z),
+                                                    (goal.x, goal.z), clearance_m=self.p.clearance_m)
                 self.plan_for, self.planned_at, self.planned_map_seq = (goal.id, goal.x, goal.z), now_s, grid.seq
                 self.replans += 1
             if self.path is None and self.why == "start blocked":

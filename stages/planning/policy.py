@@ -14,9 +14,9 @@ decide. The phases of an episode:
   within 3 m;
 - approach: the accepted target's goal point; stop within `stop_radius_m` of it, or when stalled
   near it;
-- watchdogs: no progress (< 0.15 m in 20 s) bans the frontier; no frontier for 5 s spins again,
-  and a second time with none means the reachable space is explored: stop (end reason
-  `explored`).
+- watchdogs: no progress (< 0.15 m in 20 s) bans the frontier; no frontier for 5 s spins again
+  and lifts the bans (the paper clears the explored area), and a second time with none means the
+  reachable space is explored: stop (end reason `explored`).
 
 Every decision is returned as a record (time, kind, reason, inputs) for `decisions.jsonl`.
 """
@@ -232,7 +232,8 @@ class RtnavPolicy:
                 else:
                     self.spins += 1
                     self.phase, self.spun, self.last_yaw = "spin", 0.0, view.pose[2]
-                    self._record(records, view, "spin", "no frontier for 5 s: look around again")
+                    self.banned, self.failures = [], []  # a fresh look: every frontier gets another chance
+                    self._record(records, view, "spin", "no frontier for 5 s: look around again, bans lifted")
             elif self.goal.kind != "idle" and self.frontier is None:
                 self._set_goal(view, "idle", "no frontier yet")
             return

@@ -1,0 +1,17 @@
+# The ceiling of the agent's own logic: RTNav with the `semantic` detector (the simulator's masks
+# degraded by a noise model) and the `oracle` VLM (answers from ground truth with a set accuracy and
+# a latency model): both STAND-INS, for experiments that emulate a large VLM on a GPU.
+#   python -m pipeline run profiles/rtnav-oracle.yaml --episodes data/objectnav/val_mini/val_mini.json.gz
+extends: rtnav.yaml
+channels:
+  obs:
+    arrays:
+      instance: {dtype: int32, shape: [240, 320]}
+      category: {dtype: int32, shape: [240, 320]}
+stages:
+  detector:
+    params: {backend: semantic}
+  vlm:
+    params: {backend: oracle}
+  planner:
+    params: {accept_p_yes: 0.9, reject_p_yes: 0.5}  # the paper's, for a confident VLM

@@ -1,0 +1,63 @@
+# The RTNav agent in the embedded simulator, one process per stage, sized for this 2-core machine:
+# the world steps at 30 Hz and renders 320x240 RGB-D at 5 Hz; CenterNet (1 thread) detects on the
+# newest frame when free; the mapper folds every frame and detection; the planner decides at 10 Hz
+# and asks the VLM (Gemma 3 270M in process, text only) without waiting for it; nav plans by fast
+# marching and follows the path on every state (30 Hz).
+#   python -m pipeline run profiles/rtnav.yaml --episodes data/objectnav/val_mini/val_mini.json.gz --limit 3
+# Variants without a copied file, e.g. the ceiling of the agent's own logic:
+#   --set stages.vlm.params.backend=oracle --set stages.detector.params.backend=semantic (needs the masks:
+#   see profiles/rtnav-oracle.yaml)
+extends: perception.yaml
+channels:
+  oracle_path: null
+  goal: {kind: slot, meta_max: 512}
+  nav_status: {kind: slot, meta_max: 512}
+  vlm_requests: {kind: ring, depth: 32, meta_max: 4096}
+  vlm_answers: {kind: ring, depth: 32, meta_max: 2048}
+  truth: {kind: slot, meta_max: 2048}  # privileged: only the `oracle` VLM stand-in reads it
+stages:
+  oracle: null
+  detect: null
+  sim:
+    writes: [state, obs, truth]
+    params: {agent: rtnav, cmd_timeout_s: 0.5}
+    restart: {policy: never}
+  detector:
+    impl: stages.detect.stage:DetectStage
+    trigger: obs
+    budget_ms: 200
+    threads: 1
+    reads: [obs]
+    writes: [detections]
+    params: {backend: centernet}
+    restart: {policy: on-failure, max: 3, backoff_s: 0.5}
+  mapper:
+    params: {min_obstacle_height: 0.15}
+    restart: {policy: on-failure, max: 3, backoff_s: 0.5}
+  planner:
+    impl: stages.planning.stage:PlannerStage
+    rate_hz: 10
+    budget_ms: 50
+    reads: [state, frontiers, objects, nav_status, vlm_answers]
+    writes: [goal, vlm_requests]
+    # Gemma 3 270M (a base model, few-shot) separates true from false candidates by ~0.1 of p_yes
+    # (probe: true 0.60-0.71, false 0.47-0.59): the paper's 0.90 would accept nothing. These are the
+    # probe's, pending calibration on `val` (README: calibrating the acceptance threshold).
+    params: {accept_p_yes: 0.62, reject_p_yes: 0.56}
+    restart: {policy: on-failure, max: 3, backoff_s: 0.5}
+  nav:
+    impl: stages.nav.stage:NavStage
+    trigger: state
+    budget_ms: 30
+    reads: [state, map, goal]
+    writes: [cmd, nav_status]
+    restart: {policy: on-failure, max: 3, backoff_s: 0.2}
+  vlm:
+    impl: stages.vlm.stage:VlmStage
+    rate_hz: 20
+    budget_ms: 1000
+    threads: 1
+    reads: {requests: vlm_requests, truth: truth}
+    writes: {answers: vlm_answers}
+    params: {backend: local}
+    restart: {policy: on-failure, max: 3, backoff_s: 1.0}

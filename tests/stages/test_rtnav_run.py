@@ -1,0 +1,44 @@
+"""The RTNav agent under the real supervisor: one short `real` episode that it must finish at its
+target, with the stand-ins that make it repeatable (the `semantic` detector, the `oracle` VLM)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from pipeline.graph import load_doc
+from stages.sim.episodes import read_episodes, write_split
+from tests.pipeline.harness import Pipeline, processes_mentioning
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).parents[2]
+
+
+@pytest.fixture(scope="module")
+def episode_file(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """The nearest-goal episode of the installed val_mini set (the agent should need well under a minute)."""
+    src = ROOT / "data" / "objectnav" / "val_mini" / "val_mini.json.gz"
+    episodes = sorted(read_episodes(src), key=lambda e: e.geodesic_distance)
+    out = tmp_path_factory.mktemp("episodes")
+    return str(write_split(out, "val_mini", episodes[:1], sorted({e.object_category for e in episodes})))
+
+
+def test_rtnav_reaches_its_target_in_real_time(tmp_path: Path, episode_file: str) -> None:
+    doc = load_doc(ROOT / "profiles" / "rtnav-oracle.yaml")
+    doc["stages"]["sim"]["params"]["max_episode_s"] = 120
+    p = Pipeline(tmp_path, doc, clock="real", extra=["--episodes", episode_file, "--limit", "1"])
+    try:
+        assert p.wait_exit(timeout=400) == 0, p.output
+    finally:
+        p.kill()
+    assert processes_mentioning(str(p.run_dir)) == []
+    (ep,) = [json.loads(ln) for ln in (p.run_dir / "episodes.jsonl").read_text().splitlines()]
+    assert ep["success"] and ep["end_reason"] == "stop: found", ep
+    assert ep["detection_fps"] > 2 and ep["vlm_calls"].get("verify", 0) >= 1, ep
+    decisions = [json.loads(ln) for ln in (p.run_dir / "decisions.jsonl").read_text().splitlines()]
+    kinds = [d["kind"] for d in decisions]
+    assert kinds[0] == "episode" and "spin_done" in kinds and "accept" in kinds and kinds[-1] == "stop"
+    summary = json.loads((p.run_dir / "summary.json").read_text())
+    assert summary["success_rate"] == 1.0 and summary["sim_missed_ticks_pct"] < 0.05, summary
