@@ -50,7 +50,7 @@ assets: $(CATALOGUE) $(DETECTOR) $(GEMMA)
 data: $(VAL_MINI) $(VAL)
 
 run: build assets data
-	$(PY) -m pipeline run profiles/perception.yaml --episodes $(VAL_MINI) --limit 3 --clock real
+	$(PY) -m pipeline run profiles/rtnav.yaml --episodes $(VAL_MINI) --limit 3 --clock real
 
 test: build assets
 	$(PY) -m ruff check .
@@ -61,6 +61,7 @@ bench: build assets
 	$(PY) -m bench.pipeline
 	$(PY) -m bench.render
 	$(PY) -m bench.perception
+	$(PY) -m bench.navigability
 
 clean:
 	rm -rf build $(EXT) .pytest_cache .hypothesis data runs

@@ -337,7 +337,7 @@ class RtnavPolicy:
             if self.target is None or self.target.id == oid:
                 self.target, self.target_provisional = obj, provisional
             self._record(records, view, "accept", f"p_yes {a.p_yes:.2f}", object=oid, provisional=provisional,
-                         distance_m=round(req.distance_m, 2))
+                         distance_m=round(req.distance_m, 2), p_yes=a.p_yes, point=list(req.points[0]))
             return
         if a.p_yes <= self.cfg.reject_p_yes:
             v["rejections"] += 1
@@ -345,7 +345,8 @@ class RtnavPolicy:
             self.target = None  # a provisional target not confirmed up close: back to exploring
             self.phase = "explore"
             self.frontier = None
-        self._record(records, view, "reject", f"p_yes {a.p_yes:.2f}", object=oid, rejections=v["rejections"])
+        self._record(records, view, "reject", f"p_yes {a.p_yes:.2f}", object=oid, rejections=v["rejections"],
+                     p_yes=a.p_yes, point=list(req.points[0]))
 
     def _approach(self, view: View, requests: list[Request], records: list[dict[str, Any]]) -> None:
         assert self.target is not None

@@ -131,7 +131,9 @@ class SimStage(Stage):
         completion = self.sim.sim_time if self.sync else time.monotonic() - (self.wall0 or time.monotonic())
         metrics = self.sim.score(completion)
         self.results.append(metrics)
-        self.ctx.write_record("episodes", self.index, metrics.to_json())
+        truth = self._truth()  # where the goals were: for calibrating a verifier on this run
+        self.ctx.write_record("episodes", self.index, {**metrics.to_json(), "goal_objects": truth.objects,
+                                                        "goal_radius_m": truth.radius_m})
         self._write_results()
         if self.index + 1 >= len(self.episodes):
             self.ctx.finish(f"{len(self.results)} episodes done")

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from pipeline.graph import load_doc
-from stages.sim.episodes import read_episodes, write_split
+from stages.sim.episodes import write_split
+from stages.sim.generate import TARGETS, generate
 from tests.pipeline.harness import Pipeline, processes_mentioning
 
 pytestmark = pytest.mark.slow
@@ -18,11 +19,10 @@ ROOT = Path(__file__).parents[2]
 
 @pytest.fixture(scope="module")
 def episode_file(tmp_path_factory: pytest.TempPathFactory) -> str:
-    """The nearest-goal episode of the installed val_mini set (the agent should need well under a minute)."""
-    src = ROOT / "data" / "objectnav" / "val_mini" / "val_mini.json.gz"
-    episodes = sorted(read_episodes(src), key=lambda e: e.geodesic_distance)
+    """The nearest-goal episode of a generated apartment (the agent should need well under a minute)."""
+    episodes = sorted(generate(seed=1, scenes=1, per_scene=10), key=lambda e: e.geodesic_distance)
     out = tmp_path_factory.mktemp("episodes")
-    return str(write_split(out, "val_mini", episodes[:1], sorted({e.object_category for e in episodes})))
+    return str(write_split(out, "val_mini", episodes[:1], list(TARGETS)))
 
 
 def test_rtnav_reaches_its_target_in_real_time(tmp_path: Path, episode_file: str) -> None:
