@@ -11,7 +11,10 @@
   mask, prompted with the true box, mean over those objects;
 - map_update: obstacle map + explored area from one 320x240 depth frame; frontiers: extraction
   on a 1000x1000 map built along a path through a generated apartment;
-- runner_vs_tfjs: our torch runner against the TF.js outputs kept as test fixtures.
+- runner_vs_tfjs: our torch runner against the TF.js outputs kept as test fixtures;
+- detector.variant: each CenterNet runner preset (reference, fast, bf16, smaller inputs) side by
+  side, 1 and 2 threads: ms per frame, speed-up over the reference, achieved GFLOP/s against a
+  matmul probe, error against TF.js, pooled recall/precision on the renders (bench.detector_variants).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import time
 import numpy as np
 import torch
 
+from bench.detector_variants import variant_results
 from bench.mapping_timing import time_frontiers, time_map_update
 from bench.perception_set import CategoryScore, render_set, score
 from bench.stats import machine, table
@@ -122,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     results.append({"name": "frontiers", "width": 1000, "height": 1000, "p50_ms": float(np.median(fr)),
                     "p95_ms": float(np.percentile(fr, 95))})
     results.append({"name": "runner_vs_tfjs", "max_abs_err": max_abs_err_vs_reference(det.model)})
+    results.extend(variant_results(frames, samples, labels, CATEGORIES))
     extra = {"renders": len(samples), "render_size": "320x240", "label_map": labels}
     if args.json:
         clean = [{k: (None if isinstance(v, float) and v != v else v) for k, v in r.items()} for r in results]
@@ -151,7 +156,21 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nmask IoU (box-prompted depth mask vs instance mask): mean {iou['value']:.3f}, "
           f"median {iou['median']:.3f} over {iou['objects']} objects")
     print(f"torch runner vs TF.js reference: max abs error {err['max_abs_err']:.2e}")
+    print_variants([r for r in results if r["name"] == "detector.variant"])
     return 0
+
+
+def print_variants(rows: list[dict]) -> None:
+    """The runner variants table (bench.detector_variants)."""
+    print("\ncenternet runner variants (frames interleaved; errors vs TF.js at 512, n/a at other inputs; "
+          "recall/precision pooled over the categories):")
+    print(table(rows, [("runner", "runner", ""), ("input", "input", ""), ("threads", "threads", "d"),
+                       ("p50_ms", "p50 ms", ".1f"), ("p95_ms", "p95 ms", ".1f"),
+                       ("speedup_vs_reference", "x ref", ".2f"), ("achieved_gflops", "GFLOP/s", ".0f"),
+                       ("matmul_gflops", "matmul GFLOP/s", ".0f"), ("hw_ratio", "of matmul", ".2f"),
+                       ("row_box_err", "box err", ".1e"), ("row_score_err", "score err", ".1e"),
+                       ("det_box_err", "det box err", ".1e"), ("det_score_err", "det score err", ".1e"),
+                       ("recall", "recall", ".3f"), ("precision", "precision", ".3f")]))
 
 
 if __name__ == "__main__":

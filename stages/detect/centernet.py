@@ -22,8 +22,14 @@ from stages.detect.base import Detections, FrameInput
 from stages.detect.centernet_model import COCO_LABELS, DETECTIONS, INPUT, load_centernet
 from stages.detect.centernet_model import preprocess as resize_to_input
 
-__all__ = ["COCO_LABELS", "CenterNetDetector", "postprocess", "preprocess"]
+__all__ = ["COCO_LABELS", "RUNNERS", "CenterNetDetector", "postprocess", "preprocess"]
 
+# Runner presets: name -> (tfjs runner variant, square input size). 'reference' is TF.js-faithful;
+# the others trade as measured in `python -m bench.perception` (the variants table).
+RUNNERS: dict[str, tuple[str, int]] = {
+    "reference": ("reference", 512), "fast": ("fast", 512), "bf16": ("bf16", 512),
+    "fast-384": ("fast", 384), "bf16-384": ("bf16", 384), "bf16-320": ("bf16", 320),
+}
 
 
 def preprocess(rgb: np.ndarray, size: int, fit: str = "letterbox") -> tuple[torch.Tensor, float, float]:
@@ -63,13 +69,16 @@ class CenterNetDetector:
     name = "centernet"
 
     def __init__(self, root: Path | None = None, threshold: float = 0.25, threads: int | None = None,
-                 fit: str = "letterbox") -> None:
+                 fit: str = "letterbox", runner: str = "reference") -> None:
         if fit not in ("letterbox", "stretch"):
             raise ValueError(f"centernet: fit must be 'letterbox' or 'stretch', not {fit!r}")
+        if runner not in RUNNERS:
+            raise ValueError(f"centernet: runner must be one of {', '.join(RUNNERS)}, not {runner!r}")
         if threads:
             torch.set_num_threads(threads)
-        self.model = load_centernet(root)
-        self.size = 512
+        variant, self.size = RUNNERS[runner]
+        self.runner = runner
+        self.model = load_centernet(root, self.size, variant)
         self.threshold = threshold
         self.fit = fit
 

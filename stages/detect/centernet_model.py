@@ -50,8 +50,11 @@ _GEOMETRY = {
 }
 
 
-def load_centernet(root: Path | None = None, input_size: int = 512) -> GraphModel:
+def load_centernet(root: Path | None = None, input_size: int = 512, variant: str = "reference") -> GraphModel:
     """The cached CenterNet graph model (UserError if `make assets` has not fetched it).
+
+    `variant` picks the runner (stages.detect.tfjs.fast): 'reference' (TF.js-faithful), 'fast'
+    (oneDNN convs with fused epilogues, float32) or 'bf16' (the same in bfloat16, heads in float32).
 
     `input_size` other than 512 (a multiple of 32) re-targets the graph's baked geometry constants so
     the fully convolutional net runs on smaller square inputs; experimental: TF.js can only check 512,
@@ -59,7 +62,7 @@ def load_centernet(root: Path | None = None, input_size: int = 512) -> GraphMode
     """
     path = centernet_model_json(root)
     if input_size == 512:
-        return GraphModel.load(path)
+        return GraphModel.load(path, variant)
     if input_size < 64 or input_size % 32:
         raise UserError(f"CenterNet input size {input_size}: use a multiple of 32 (>= 64)")
     spec, weights = read_model_files(path)
@@ -71,7 +74,7 @@ def load_centernet(root: Path | None = None, input_size: int = 512) -> GraphMode
         if old.reshape(-1).tolist() != np.reshape(value(512), -1).tolist():
             raise UserError(f"{path.name}: {name} is {old.tolist()}, not the 512x512 geometry this patch expects")
         weights[name] = np.asarray(value(input_size), np.int32).reshape(old.shape)
-    return GraphModel(spec, weights, path.name)
+    return GraphModel(spec, weights, path.name, variant)
 
 
 def input_size(model: GraphModel) -> tuple[int, int]:

@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from pipeline.errors import UserError
+from stages.detect.tfjs.fast import VARIANTS, optimize
 from stages.detect.tfjs.kernels import _tf
 from stages.detect.tfjs.ops import _BUILDERS
 from stages.detect.tfjs.types import OpFn, Value, _a_type, _CompileError, _Node, _torch_dtype
@@ -30,8 +31,12 @@ class _Plan:
 class GraphModel:
     """A TF.js graph model compiled to torch closures; `run` feeds inputs and fetches named outputs."""
 
-    def __init__(self, spec: dict, weights: Mapping[str, np.ndarray], source: str = "model.json"):
+    def __init__(self, spec: dict, weights: Mapping[str, np.ndarray], source: str = "model.json",
+                 variant: str = "reference"):
+        if variant not in VARIANTS:
+            raise UserError(f"{source}: runner variant must be one of {', '.join(VARIANTS)}, not {variant!r}")
         self.source = source
+        self.variant = variant
         try:
             raw_nodes = spec["modelTopology"]["node"]
             if not isinstance(raw_nodes, list):
@@ -76,20 +81,27 @@ class GraphModel:
                 self._fns[node.name] = builder(node, self)
             except (_CompileError, ValueError, TypeError, KeyError) as exc:  # bad attrs: base64, ints, lists
                 raise UserError(f"{source}: node {node.name} ({node.op}): {exc}") from None
+        self._fused: set[str] = set()  # nodes whose value a faster variant computes inside their consumer
+        if variant != "reference":
+            self.nodes, self._fns, self._fused = optimize(self, variant)
         self._plans: dict[tuple[tuple[str, ...], tuple[str, ...]], _Plan] = {}
 
     # -- construction
 
     @classmethod
-    def load(cls, model_json: Path) -> GraphModel:
-        """Parse model.json and its weight shards (paths relative to the json); UserError names a bad file."""
+    def load(cls, model_json: Path, variant: str = "reference") -> GraphModel:
+        """Parse model.json and its weight shards (paths relative to the json); UserError names a bad file.
+
+        `variant`: 'reference' (the TF.js-faithful closures), 'fast' or 'bf16' (stages.detect.tfjs.fast).
+        """
         spec, weights = read_model_files(model_json)
-        return cls(spec, weights, Path(model_json).name)
+        return cls(spec, weights, Path(model_json).name, variant)
 
     @classmethod
-    def from_spec(cls, spec: dict, data: bytes = b"", source: str = "model.json") -> GraphModel:
+    def from_spec(cls, spec: dict, data: bytes = b"", source: str = "model.json", variant: str = "reference"
+                  ) -> GraphModel:
         """A model from an in-memory model.json dict and its concatenated weight bytes (tests, tools)."""
-        return cls(spec, decode_weights(spec.get("weightsManifest", []), data, source), source)
+        return cls(spec, decode_weights(spec.get("weightsManifest", []), data, source), source, variant)
 
     # -- compile helpers used by the op builders
 
@@ -123,6 +135,9 @@ class GraphModel:
             name, idx = _parse_input(o)
             if name not in self.nodes:
                 raise UserError(f"{self.source}: no node {name} to fetch")
+            if name in self._fused:
+                raise UserError(f"{self.source}: node {name} is fused into its consumer in runner variant "
+                                f"{self.variant}; fetch it from the reference variant")
             wanted.append((o, name, idx))
         order: list[str] = []
         state: dict[str, int] = {}  # 1 visiting, 2 done
@@ -196,7 +211,7 @@ class GraphModel:
             except (RuntimeError, ValueError, IndexError) as exc:
                 node = self.nodes[plan.names[step]]
                 raise UserError(f"{self.source}: node {node.name} ({node.op}) failed: {exc}") from exc
-            return {name: _tf(env[s][idx]).contiguous().numpy().copy() for name, s, idx in plan.outputs}
+            return {name: _numpy(_tf(env[s][idx])) for name, s, idx in plan.outputs}
 
     def _feed(self, key: str, value: np.ndarray | torch.Tensor, dtype: torch.dtype | None,
               shape: tuple[int, ...] | None) -> Value:
@@ -209,6 +224,12 @@ class GraphModel:
         if t.dim() == 4 and t.is_floating_point():
             return t.permute(0, 3, 1, 2), True
         return t, False
+
+
+def _numpy(t: torch.Tensor) -> np.ndarray:
+    if t.dtype == torch.bfloat16:  # numpy has no bfloat16
+        t = t.float()
+    return t.contiguous().numpy().copy()
 
 
 def _parse_input(s: str) -> tuple[str, int]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -91,68 +92,95 @@ def _activation(node: _Node, name: str | None, alpha: torch.Tensor | None) -> Ca
     raise _CompileError(f"unsupported fused activation {name}")
 
 
+@dataclass
+class ConvSpec:
+    """A conv node's compile-time parts: torch weights (OIHW, depthwise as groups), padding, fused epilogue."""
+
+    depthwise: bool
+    weight: torch.Tensor  # float32 [O, I/groups, kh, kw]
+    bias: torch.Tensor | None
+    alpha: torch.Tensor | None  # Prelu slopes
+    act: str | None  # TF's fused activation name
+    cin: int  # filter input channels (TF's in_channels per group)
+    stride: tuple[int, int]
+    dilation: tuple[int, int]
+    padding: str  # SAME, VALID or EXPLICIT
+    explicit: list[int]
+    _pads: dict[tuple[int, int], tuple[int, int, int, int]] = field(default_factory=dict)
+
+    def pads(self, h: int, w: int) -> tuple[int, int, int, int]:
+        """(top, bottom, left, right) for an h x w input."""
+        if (h, w) not in self._pads:
+            kh, kw = self.weight.shape[2], self.weight.shape[3]
+            if self.padding == "SAME":
+                self._pads[(h, w)] = same_pads(h, kh, self.stride[0], self.dilation[0]) + \
+                    same_pads(w, kw, self.stride[1], self.dilation[1])
+            elif self.padding == "EXPLICIT":
+                e = self.explicit
+                self._pads[(h, w)] = (e[2], e[3], e[4], e[5])
+            else:
+                self._pads[(h, w)] = (0, 0, 0, 0)
+        return self._pads[(h, w)]
+
+
+def conv_spec(node: _Node, model: GraphModel, depthwise: bool, fused: bool) -> ConvSpec:
+    """Parse and check a (fused, depthwise) conv node; _CompileError names the bad attribute."""
+    _check_inputs(node, 2)
+    attr = node.attr
+    fmt = _a_str(attr, "data_format", "NHWC")
+    if fmt != "NHWC":
+        raise _CompileError(f"data_format {fmt}")
+    strides = _a_ints(attr, "strides", (1, 1, 1, 1))
+    dil = _a_ints(attr, "dilations", (1, 1, 1, 1))
+    if len(strides) != 4 or strides[0] != 1 or strides[3] != 1 or len(dil) != 4 or dil[0] != 1 or dil[3] != 1:
+        raise _CompileError(f"strides {strides} / dilations {dil}")
+    padding = _a_str(attr, "padding", "VALID")
+    explicit = _a_ints(attr, "explicit_paddings")
+    if padding not in ("SAME", "VALID", "EXPLICIT") or (padding == "EXPLICIT" and len(explicit) != 8):
+        raise _CompileError(f"padding {padding} {explicit}")
+    fused_ops = _a_strs(attr, "fused_ops") if fused else []
+    num_args = _a_int(attr, "num_args", 0) if fused else 0
+    bias_np, alpha_np, act = None, None, None
+    if fused_ops:
+        if fused_ops[0] != "BiasAdd" or len(fused_ops) > 2:
+            raise _CompileError(f"fused_ops {fused_ops}")
+        act = fused_ops[1] if len(fused_ops) == 2 else None
+        expect = 2 if act == "Prelu" else 1
+        if num_args != expect:
+            raise _CompileError(f"num_args {num_args} for fused_ops {fused_ops}")
+        bias_np = _need_const(model, node, 2, "bias")
+        if act == "Prelu":
+            alpha_np = _need_const(model, node, 3, "prelu alpha")
+    elif num_args:
+        raise _CompileError(f"num_args {num_args} without fused_ops")
+    f = _need_const(model, node, 1, "filter").astype(np.float32)
+    if f.ndim != 4:
+        raise _CompileError(f"filter of shape {f.shape}")
+    kh, kw, cin, m = f.shape
+    if depthwise:  # [kh, kw, C, M] -> [C*M, 1, kh, kw]; TF's output channel c*M + m is torch's group c, member m
+        weight = torch.from_numpy(np.ascontiguousarray(f.transpose(2, 3, 0, 1).reshape(cin * m, 1, kh, kw)))
+    else:  # HWIO -> OIHW
+        weight = torch.from_numpy(np.ascontiguousarray(f.transpose(3, 2, 0, 1)))
+    bias = torch.from_numpy(np.ascontiguousarray(bias_np.astype(np.float32))) if bias_np is not None else None
+    if bias is not None and bias.numel() != weight.shape[0]:
+        raise _CompileError(f"bias of {bias.numel()} values for {weight.shape[0]} channels")
+    alpha = torch.from_numpy(alpha_np.astype(np.float32)) if alpha_np is not None else None
+    _activation(node, act, alpha)  # refuse an unsupported activation at compile time
+    return ConvSpec(depthwise, weight, bias, alpha, act, cin, (strides[1], strides[2]), (dil[1], dil[2]), padding,
+                    explicit)
+
+
 def _conv_builder(depthwise: bool, fused: bool) -> Callable[[_Node, GraphModel], OpFn]:
     def build(node: _Node, model: GraphModel) -> OpFn:
-        _check_inputs(node, 2)
-        attr = node.attr
-        fmt = _a_str(attr, "data_format", "NHWC")
-        if fmt != "NHWC":
-            raise _CompileError(f"data_format {fmt}")
-        strides = _a_ints(attr, "strides", (1, 1, 1, 1))
-        dil = _a_ints(attr, "dilations", (1, 1, 1, 1))
-        if len(strides) != 4 or strides[0] != 1 or strides[3] != 1 or len(dil) != 4 or dil[0] != 1 or dil[3] != 1:
-            raise _CompileError(f"strides {strides} / dilations {dil}")
-        stride, dilation = (strides[1], strides[2]), (dil[1], dil[2])
-        padding = _a_str(attr, "padding", "VALID")
-        explicit = _a_ints(attr, "explicit_paddings")
-        if padding not in ("SAME", "VALID", "EXPLICIT") or (padding == "EXPLICIT" and len(explicit) != 8):
-            raise _CompileError(f"padding {padding} {explicit}")
-        fused_ops = _a_strs(attr, "fused_ops") if fused else []
-        num_args = _a_int(attr, "num_args", 0) if fused else 0
-        bias_np, alpha_np, act = None, None, None
-        if fused_ops:
-            if fused_ops[0] != "BiasAdd" or len(fused_ops) > 2:
-                raise _CompileError(f"fused_ops {fused_ops}")
-            act = fused_ops[1] if len(fused_ops) == 2 else None
-            expect = 2 if act == "Prelu" else 1
-            if num_args != expect:
-                raise _CompileError(f"num_args {num_args} for fused_ops {fused_ops}")
-            bias_np = _need_const(model, node, 2, "bias")
-            if act == "Prelu":
-                alpha_np = _need_const(model, node, 3, "prelu alpha")
-        elif num_args:
-            raise _CompileError(f"num_args {num_args} without fused_ops")
-        f = _need_const(model, node, 1, "filter").astype(np.float32)
-        if f.ndim != 4:
-            raise _CompileError(f"filter of shape {f.shape}")
-        kh, kw, cin, m = f.shape
-        if depthwise:  # [kh, kw, C, M] -> [C*M, 1, kh, kw]; TF's output channel c*M + m is torch's group c, member m
-            weight = torch.from_numpy(np.ascontiguousarray(f.transpose(2, 3, 0, 1).reshape(cin * m, 1, kh, kw)))
-        else:  # HWIO -> OIHW
-            weight = torch.from_numpy(np.ascontiguousarray(f.transpose(3, 2, 0, 1)))
-        bias = torch.from_numpy(np.ascontiguousarray(bias_np.astype(np.float32))) if bias_np is not None else None
-        if bias is not None and bias.numel() != weight.shape[0]:
-            raise _CompileError(f"bias of {bias.numel()} values for {weight.shape[0]} channels")
-        alpha = torch.from_numpy(alpha_np.astype(np.float32)) if alpha_np is not None else None
-        activate = _activation(node, act, alpha)
-        pads_cache: dict[tuple[int, int], tuple[int, int, int, int]] = {}
-
-        def pads(h: int, w: int) -> tuple[int, int, int, int]:
-            if (h, w) not in pads_cache:
-                if padding == "SAME":
-                    pads_cache[(h, w)] = same_pads(h, kh, stride[0], dilation[0]) + same_pads(w, kw, stride[1],
-                                                                                             dilation[1])
-                elif padding == "EXPLICIT":
-                    pads_cache[(h, w)] = (explicit[2], explicit[3], explicit[4], explicit[5])
-                else:
-                    pads_cache[(h, w)] = (0, 0, 0, 0)
-            return pads_cache[(h, w)]
+        spec = conv_spec(node, model, depthwise, fused)
+        weight, bias, stride, dilation, cin = spec.weight, spec.bias, spec.stride, spec.dilation, spec.cin
+        activate = _activation(node, spec.act, spec.alpha)
 
         def op(args: list[Value]) -> list[Value]:
             x = _as_nchw(args[0])
             c = x.shape[1]
             groups = c if depthwise else c // cin
-            t, b, left, r = pads(x.shape[2], x.shape[3])
+            t, b, left, r = spec.pads(x.shape[2], x.shape[3])
             if t == b and left == r:
                 y = F.conv2d(x, weight, bias, stride, (t, left), dilation, groups)
             else:
