@@ -31,13 +31,14 @@ class DetectParams(BaseModel):
     semantic: SemanticParams = SemanticParams()
     match_threshold: float = Field(default=0.6, ge=0, le=1)
     masks: bool = True  # box-prompted depth masks (the MobileSAM stand-in); false: the whole box
+    runner: Literal["reference", "fast", "bf16", "fast-384", "bf16-384", "bf16-320"] = "reference"  # centernet.RUNNERS
 
 
 def make_detector(p: DetectParams, threads: int = 1) -> Detector:
     if p.backend == "centernet":
         from stages.detect.centernet import CenterNetDetector
 
-        det: Detector = CenterNetDetector(threads=threads)
+        det: Detector = CenterNetDetector(threads=threads, runner=p.runner)
     elif p.backend == "owlv2":
         from stages.detect.owlv2 import Owlv2Detector
 

@@ -5,14 +5,16 @@
 - every conv calls oneDNN directly (`mkldnn::_convolution_pointwise`): torch's `F.conv2d` sends a
   1x1 conv of batch 1 on one thread to its slow im2col path, which also copies channels_last
   inputs to NCHW and back (measured: a third of the reference runner's time);
+- CenterNet's peak mask `x * Cast(Equal(x, MaxPool(x)))` is one `where` after the pool;
 - a conv's epilogue runs inside the conv: TF's fused Relu/Relu6/Sigmoid/Tanh, a following Relu or
   Relu6 node, the hard-swish pattern `(c*x) * relu6(x + 3)` and a residual `Add`;
 - the hard-swish pattern `(c*x) * relu6(x + 3)` (c = 1/6 stored as float16, 0.16663) runs in three
   passes instead of four, in TF's order (float32); in bfloat16 it becomes the conv's `hardswish`
   post-op times 6c, that scale folded into the weights of the convs reading it when only convs do;
-- `bf16`: weights and activations in bfloat16 (oneDNN uses AMX where the CPU has it) except the
-  convs nothing downstream convolves again (the heads), which run in float32 so scores and box
-  sizes are computed at full precision from bfloat16 features.
+- `bf16`: weights and activations in bfloat16 (oneDNN uses AMX where the CPU has it); the convs
+  nothing downstream convolves again (the heads) return float32, so the peak picking, top-k and box
+  arithmetic after them run in float32 as in TF.js (heads computed in float32 measured no more
+  accurate against TF.js, 0.96 vs 1.03 px and 0.035 on scores, and ~6 ms slower).
 
 A node whose value is fused into its consumer can no longer be fetched (UserError naming it).
 """
@@ -42,6 +44,7 @@ _POST_OPS: dict[str | None, tuple[str, list[float]]] = {None: ("none", []), "Rel
                                                          "Relu6": ("hardtanh", [0.0, 6.0]),
                                                          "Sigmoid": ("sigmoid", []), "Tanh": ("tanh", [])}
 _HARD_SWISH = "_HardSwish"  # the op name a matched hard-swish pattern gets
+_PEAKS = "_Peaks"  # and CenterNet's peak mask, x * Cast(Equal(x, MaxPool(x)))
 
 
 @dataclass
@@ -55,6 +58,7 @@ class _Conv:
     in_scale: float = 1.0  # folded into the weights: the input arrives divided by it
     add: bool = False  # inputs[1] is added before the activation
     dtype: torch.dtype = torch.float32
+    out_float: bool = False  # return float32 (a bfloat16 head)
     node: _Node | None = field(default=None, repr=False)
 
 
@@ -100,6 +104,28 @@ def _match_hard_swish(model: GraphModel, nodes: dict[str, _Node], users: dict[st
     return cx[0], 6.0 * c, inner
 
 
+def _match_peaks(nodes: dict[str, _Node], users: dict[str, list[str]], node: _Node) -> tuple[str, list[str]] | None:
+    """(the MaxPool node, the pattern's inner nodes) if `node` is Mul(x, Cast(Equal(x, MaxPool(x))))."""
+    if node.op != "Mul" or len(node.inputs) != 2:
+        return None
+    a, b = node.inputs
+    if nodes[a[0]].op == "Cast":
+        a, b = b, a
+    cast = nodes[b[0]]
+    if cast.op != "Cast" or len(cast.inputs) != 1 or nodes[cast.inputs[0][0]].op != "Equal":
+        return None
+    eq = nodes[cast.inputs[0][0]]
+    if len(eq.inputs) != 2 or a not in eq.inputs:
+        return None
+    pool = nodes[next(r for r in eq.inputs if r != a)[0]] if eq.inputs[0] != eq.inputs[1] else None
+    if pool is None or pool.op != "MaxPool" or pool.inputs[:1] != [a]:
+        return None
+    inner = [cast.name, eq.name, pool.name]
+    if any(users[n] != [u] for n, u in zip(inner, (node.name, cast.name, eq.name), strict=True)):
+        return None
+    return pool.name, inner
+
+
 def optimize(model: GraphModel, variant: str) -> tuple[dict[str, _Node], dict[str, OpFn], set[str]]:
     """The rewritten nodes, their closures and the names fused away, for `variant` ('fast' or 'bf16')."""
     dtype = VARIANTS[variant]
@@ -117,6 +143,15 @@ def optimize(model: GraphModel, variant: str) -> tuple[dict[str, _Node], dict[st
             x, scale, inner = m
             nodes[node.name] = replace(node, op=_HARD_SWISH, inputs=[x], attr={})
             scales[node.name] = scale
+            fused.update(inner)
+    users = _consumers(nodes, fused)
+    for node in list(nodes.values()):
+        p = _match_peaks(nodes, users, node)
+        if p is not None and not keep & set(p[1]):
+            pool, inner = p
+            nodes[node.name] = replace(node, op=_PEAKS, inputs=node.inputs[:1] if nodes[node.inputs[0][0]].op != "Cast"
+                                       else node.inputs[1:], attr={})
+            fns[node.name] = _peaks_op(model._fns[pool])
             fused.update(inner)
     users = _consumers(nodes, fused)
     convs: dict[str, _Conv] = {}
@@ -160,7 +195,7 @@ def optimize(model: GraphModel, variant: str) -> tuple[dict[str, _Node], dict[st
                 scales[name] = 1.0
     heads = _without_conv_downstream(nodes, users, set(convs))
     for name, conv in convs.items():
-        conv.dtype = torch.float32 if name in heads else dtype
+        conv.dtype, conv.out_float = dtype, name in heads
         fns[name] = _conv_op(conv, model)
     for name, scale in scales.items():
         fns[name] = _tf_hard_swish_op(scale / 6.0) if exact else _hard_swish_op(scale)
@@ -186,6 +221,15 @@ def _without_conv_downstream(nodes: dict[str, _Node], users: dict[str, list[str]
         return memo[name]
 
     return {c for c in convs if not feeds_conv(c)}
+
+
+def _peaks_op(pool: OpFn) -> OpFn:
+    """x where x equals its max-pool, else 0: TF's Mul/Cast/Equal in one pass (a Cast of a bool is 0 or 1)."""
+    def op(args: list[Value]) -> list[Value]:
+        t, nchw = args[0]
+        m, _ = pool([args[0]])[0]
+        return [(torch.where(t == m, t, torch.zeros((), dtype=t.dtype)), nchw)]
+    return op
 
 
 def _tf_hard_swish_op(c: float) -> OpFn:
@@ -218,7 +262,7 @@ def _conv_op(conv: _Conv, model: GraphModel) -> OpFn:
     if conv.act not in _POST_OPS and conv.act != "HardSwish":
         assert conv.node is not None
         post = _activation(conv.node, conv.act, spec.alpha)
-    scale, add, cin = conv.scale, conv.add, spec.cin
+    scale, add, cin, out_float = conv.scale, conv.add, spec.cin, conv.out_float
     pointwise = torch.ops.mkldnn._convolution_pointwise
     stride, dilation = list(spec.stride), list(spec.dilation)
 
@@ -245,7 +289,7 @@ def _conv_op(conv: _Conv, model: GraphModel) -> OpFn:
             y = post(y)
         if scale != 1.0:
             y = y.mul_(scale)
-        return [(y, True)]
+        return [(y.float() if out_float else y, True)]
     return op
 
 

@@ -162,3 +162,14 @@ def test_a_fused_node_cannot_be_fetched_and_a_bad_variant_is_named() -> None:
     assert _block("reference").run({"x": x}, ["p"])["p"].shape == (1, 9, 9, 4)
     with pytest.raises(UserError, match="runner variant must be one of reference, fast, bf16, not 'int8'"):
         _block("int8")
+
+
+def test_the_stage_param_offers_every_preset() -> None:
+    from typing import get_args
+
+    from stages.detect.stage import DetectParams
+
+    assert set(get_args(DetectParams.model_fields["runner"].annotation)) == set(RUNNERS)
+    assert DetectParams(runner="bf16-384").runner == "bf16-384"
+    with pytest.raises(ValueError, match="runner"):
+        DetectParams(runner="int8")
