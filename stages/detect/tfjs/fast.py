@@ -5,7 +5,9 @@
 - every conv calls oneDNN directly (`mkldnn::_convolution_pointwise`): torch's `F.conv2d` sends a
   1x1 conv of batch 1 on one thread to its slow im2col path, which also copies channels_last
   inputs to NCHW and back (measured: a third of the reference runner's time);
-- CenterNet's peak mask `x * Cast(Equal(x, MaxPool(x)))` is one `where` after the pool;
+- CenterNet's peak mask `x * Cast(Equal(x, MaxPool(x)))` is one `where` after the pool, and
+  sigmoids floor their logits so that no denormal floats reach it (see `_sigmoid_op`), and
+  TopKV2 skips the reference's full sort when there are ties (`kernels.top_k_fast`);
 - a conv's epilogue runs inside the conv: TF's fused Relu/Relu6/Sigmoid/Tanh, a following Relu or
   Relu6 node, the hard-swish pattern `(c*x) * relu6(x + 3)` and a residual `Add`;
 - the hard-swish pattern `(c*x) * relu6(x + 3)` (c = 1/6 stored as float16, 0.16663) runs in three
@@ -28,7 +30,7 @@ from typing import TYPE_CHECKING
 import torch
 import torch.nn.functional as F
 
-from stages.detect.tfjs.kernels import _as_nchw
+from stages.detect.tfjs.kernels import _as_nchw, _tf, top_k_fast
 from stages.detect.tfjs.ops import ConvSpec, _activation, conv_spec
 from stages.detect.tfjs.types import OpFn, Value, _Node
 
@@ -199,6 +201,11 @@ def optimize(model: GraphModel, variant: str) -> tuple[dict[str, _Node], dict[st
         fns[name] = _conv_op(conv, model)
     for name, scale in scales.items():
         fns[name] = _tf_hard_swish_op(scale / 6.0) if exact else _hard_swish_op(scale)
+    for node in nodes.values():
+        if node.op == "Sigmoid" and node.name not in fused:
+            fns[node.name] = _sigmoid_op
+        elif node.op == "TopKV2" and model.const_value(node.inputs[1]) is not None:
+            fns[node.name] = _top_k_op(int(model.const_value(node.inputs[1]).reshape(-1)[0]))
     for name in fused:
         fns.pop(name, None)
     return nodes, fns, fused
@@ -221,6 +228,24 @@ def _without_conv_downstream(nodes: dict[str, _Node], users: dict[str, list[str]
         return memo[name]
 
     return {c for c in convs if not feeds_conv(c)}
+
+
+_SIGMOID_FLOOR = -87.0  # sigmoid(-87) = 1.6e-38, the smallest normal float32 is 1.2e-38
+
+
+def _sigmoid_op(args: list[Value]) -> list[Value]:
+    """Sigmoid with logits floored at -87: no denormal outputs (CenterNet's background logits reach them,
+    and every later pass over denormals is 3-4x slower: measured, max-pool 5.2 vs 1.5 ms); values under
+    2e-38 change by less than 2e-38."""
+    t, nchw = args[0]
+    return [(torch.sigmoid(t.clamp_min(_SIGMOID_FLOOR)), nchw)]
+
+
+def _top_k_op(k: int) -> OpFn:
+    def op(args: list[Value]) -> list[Value]:
+        vals, idx = top_k_fast(_tf(args[0]), k)
+        return [(vals, False), (idx, False)]
+    return op
 
 
 def _peaks_op(pool: OpFn) -> OpFn:

@@ -222,7 +222,10 @@ class GraphModel:
                                   or any(d >= 0 and d != s for d, s in zip(shape, t.shape, strict=True))):
             raise UserError(f"{self.source}: input {key} has shape {tuple(t.shape)}, the graph expects {shape}")
         if t.dim() == 4 and t.is_floating_point():
-            return t.permute(0, 3, 1, 2), True
+            x = t.permute(0, 3, 1, 2)
+            if self.variant != "reference":  # oneDNN keeps the input's layout: a non-NHWC feed makes the whole net NCHW
+                x = x.contiguous(memory_format=torch.channels_last)
+            return x, True
         return t, False
 
 

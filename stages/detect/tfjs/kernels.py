@@ -247,3 +247,44 @@ def top_k(x: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
         vals, idx = torch.sort(x, dim=-1, descending=True, stable=True)
         vals, idx = vals[..., :k], idx[..., :k]
     return vals, idx.to(torch.int32)
+
+
+def _top_k_row_np(a: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Exact top-k of a 1-D float row in TF.js's order (ties by the lower index), in numpy.
+
+    A strided sample's k-th largest value t bounds the row's k-th largest from below: if at least k
+    elements exceed t the top k are among them; otherwise they are all of those plus the lowest-index
+    elements equal to t (at least k elements are >= t: the sample's top k). Only the candidates are
+    sorted. A sample that leaves too many candidates falls back to the exact k-th value (np.partition).
+    """
+    n = a.size
+    sample = a[:: max(1, n // (k * 64))]
+    t = np.partition(sample, sample.size - k)[sample.size - k] if sample.size >= k else np.partition(a, n - k)[n - k]
+    above = np.flatnonzero(a > t)
+    if above.size > 64 * k * 8:
+        t = np.partition(a, n - k)[n - k]
+        above = np.flatnonzero(a > t)
+    idx = above if above.size >= k else np.concatenate([above, np.flatnonzero(a == t)[: k - above.size]])
+    vals = a[idx]
+    order = np.argsort(-vals, kind="stable")[:k]
+    return vals[order], idx[order]
+
+
+def top_k_fast(x: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """`top_k` (the same values, indices and order) in a few numpy passes: the faster variants' TopKV2.
+
+    The reference's `top_k` falls back to torch.topk and, on ties, a full stable sort whenever its
+    sample misleads it, as on CenterNet's sparse peak map (measured 16 ms per 512x512 frame; this: ~2).
+    """
+    n = x.shape[-1]
+    if k > n:
+        raise ValueError(f"TopKV2: k={k} is larger than the last dimension {n}")
+    if k == 0 or x.dtype not in (torch.float32, torch.float64):
+        return top_k(x, k)
+    rows = x.reshape(-1, n).contiguous().numpy()
+    if np.isnan(rows).any():
+        return top_k(x, k)
+    got = [_top_k_row_np(r, k) for r in rows]
+    vals = torch.from_numpy(np.stack([g[0] for g in got])).reshape(*x.shape[:-1], k)
+    idx = torch.from_numpy(np.stack([g[1] for g in got]).astype(np.int32)).reshape(*x.shape[:-1], k)
+    return vals, idx

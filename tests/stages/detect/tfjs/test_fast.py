@@ -173,3 +173,21 @@ def test_the_stage_param_offers_every_preset() -> None:
     assert DetectParams(runner="bf16-384").runner == "bf16-384"
     with pytest.raises(ValueError, match="runner"):
         DetectParams(runner="int8")
+
+
+@pytest.mark.parametrize("kind", ["ties", "normal", "sparse", "negative"])
+def test_fast_top_k_equals_the_reference_top_k(kind: str) -> None:
+    from stages.detect.tfjs.kernels import top_k, top_k_fast
+
+    g = torch.Generator().manual_seed(3)
+    for n, k in ((1, 1), (50, 7), (3000, 100), (200_000, 100), (200_000, 0)):
+        if kind == "ties":
+            x = torch.randint(0, 20, (2, n), generator=g).float()
+        elif kind == "normal":
+            x = torch.randn(2, n, generator=g)
+        elif kind == "sparse":  # CenterNet's peak map: mostly zeros, sampled thresholds land on 0
+            x = torch.where(torch.rand(2, n, generator=g) < 0.01, torch.rand(2, n, generator=g), 0.0)
+        else:
+            x = -torch.rand(2, n, generator=g).round(decimals=2)
+        want, got = top_k(x, k), top_k_fast(x, k)
+        assert torch.equal(want[0], got[0]) and torch.equal(want[1], got[1]), (kind, n, k)
