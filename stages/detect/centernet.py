@@ -8,23 +8,41 @@ threshold are dropped and the rest pass a non-maximum suppression at IoU 0.4, as
 One change, measured in `python -m bench.perception`: by default the frame is letterboxed (padded
 to a square, bottom rows black) rather than stretched, so objects keep the aspect ratio the model
 was trained on; `fit="stretch"` is human's behaviour.
+
+Query readout (`set_queries`): a detector told what it looks for reads the matched COCO channels
+of the class heatmap (`tower_0/keypoints`, 128x128x80 after the sigmoid) directly, at each
+label's own threshold (QUERY_THRESHOLDS), with the graph's own decoding: a peak is a cell equal to
+the 3x3 max-pool of its channel, its box is the cell centre (x4 input pixels) minus/plus `wh`.
+Those detections replace the top-k ones of the queried labels; the other labels stay as top-k.
+A target that is seen but loses the argmax, or scores under 0.25, is found this way; its false
+positives are left to the VLM's verification.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 
 import cv2
 import numpy as np
 import torch
 
 from stages.detect.base import Detections, FrameInput
-from stages.detect.centernet_model import COCO_LABELS, DETECTIONS, INPUT, load_centernet
+from stages.detect.centernet_model import COCO_LABELS, DETECTIONS, INPUT, KEYPOINTS, WH, load_centernet
 from stages.detect.centernet_model import preprocess as resize_to_input
 
-__all__ = ["COCO_LABELS", "CenterNetDetector", "postprocess", "preprocess"]
+__all__ = ["COCO_LABELS", "QUERY_THRESHOLDS", "CenterNetDetector", "Heads", "postprocess", "preprocess",
+           "query_readout"]
 
-
+# Per-label thresholds of the query readout, chosen by `python -m bench.query_thresholds` on renders
+# of scenes the perception benchmark does not report on (the lowest threshold keeping precision
+# >= 0.6 there); a label not listed uses QUERY_DEFAULT.
+QUERY_THRESHOLDS: dict[str, float] = {}
+QUERY_DEFAULT = 0.15
+QUERY_PEAKS = 20  # per channel, best first, before the NMS
+STRIDE = 4  # input pixels per heatmap cell
 
 def preprocess(rgb: np.ndarray, size: int, fit: str = "letterbox") -> tuple[torch.Tensor, float, float]:
     """(1, size, size, 3) float32 NHWC, values 0..255, resized as tf.image.resizeBilinear does, and
@@ -59,6 +77,79 @@ def postprocess(raw: np.ndarray, width: int, height: int, sx: float, sy: float, 
     return Detections(boxes[picked], raw[picked, 4], [COCO_LABELS[int(c)] for c in raw[picked, 5]])
 
 
+@dataclass
+class Heads:
+    """One frame's graph outputs and the geometry to map them back to the image."""
+
+    raw: np.ndarray  # (100, 6) the graph's top-k rows
+    keypoints: np.ndarray  # (128, 128, 80) class heatmap after the sigmoid
+    wh: np.ndarray  # (128, 128, 4) left, top, right, bottom extents in input pixels
+    width: int
+    height: int
+    sx: float
+    sy: float
+
+
+def peaks(heat: np.ndarray) -> np.ndarray:
+    """Boolean (H, W): cells equal to their 3x3 neighbourhood's max (SAME padding), as the graph's
+    MaxPool + Equal: a plateau keeps all its cells."""
+    pooled = cv2.dilate(np.ascontiguousarray(heat, np.float32), np.ones((3, 3), np.uint8),
+                        borderType=cv2.BORDER_CONSTANT, borderValue=-np.inf)
+    return heat == pooled
+
+
+def query_readout(heads: Heads, thresholds: Mapping[int, float], iou: float = 0.4,
+                  max_peaks: int = QUERY_PEAKS) -> Detections:
+    """Detections of the given COCO channels (index -> threshold) read from the heatmap: peaks at or
+    over their threshold, boxes from `wh`, peaks outside the image (letterbox padding) dropped, NMS
+    at `iou` within each channel."""
+    boxes, scores, labels = [], [], []
+    limit = np.array([heads.width, heads.height, heads.width, heads.height], np.float32)
+    scale = np.array([heads.sx, heads.sy, heads.sx, heads.sy], np.float32)
+    for c, thr in sorted(thresholds.items()):
+        heat = heads.keypoints[..., c]
+        ys, xs = np.nonzero(peaks(heat) & (heat >= thr))
+        if len(ys) == 0:
+            continue
+        order = np.argsort(-heat[ys, xs], kind="stable")[:max_peaks]
+        ys, xs = ys[order], xs[order]
+        cx, cy = xs * float(STRIDE), ys * float(STRIDE)
+        inside = (cx * heads.sx < heads.width) & (cy * heads.sy < heads.height)
+        ys, xs, cx, cy = ys[inside], xs[inside], cx[inside], cy[inside]
+        if len(ys) == 0:
+            continue
+        e = heads.wh[ys, xs]
+        b = np.stack([cx - e[:, 0], cy - e[:, 1], cx + e[:, 2], cy + e[:, 3]], axis=1).astype(np.float32)
+        b = np.clip(b * scale, 0, limit)
+        s = heat[ys, xs].astype(np.float32)
+        ok = (b[:, 2] > b[:, 0]) & (b[:, 3] > b[:, 1])
+        b, s = b[ok], s[ok]
+        if len(b) == 0:
+            continue
+        xywh = np.column_stack([b[:, :2], b[:, 2:] - b[:, :2]]).tolist()
+        picked = np.asarray(cv2.dnn.NMSBoxes(xywh, s.tolist(), 0.0, iou), int).reshape(-1)
+        boxes.append(b[picked])
+        scores.append(s[picked])
+        labels += [COCO_LABELS[c]] * len(picked)
+    if not labels:
+        return Detections()
+    out = Detections(np.concatenate(boxes), np.concatenate(scores), labels)
+    return out.select(np.argsort(-out.scores, kind="stable"))
+
+
+def merge_readouts(topk: Detections, query: Detections, queried: set[str]) -> Detections:
+    """The top-k detections of labels not queried, then the query readout's, best first."""
+    rest = topk.select(np.array([lab not in queried for lab in topk.labels], bool))
+    both = Detections(np.concatenate([rest.boxes, query.boxes]), np.concatenate([rest.scores, query.scores]),
+                      rest.labels + query.labels)
+    return both.select(np.argsort(-both.scores, kind="stable"))
+
+
+def query_thresholds(labels: list[str] | tuple[str, ...]) -> dict[int, float]:
+    """COCO channel -> readout threshold for the labels that are COCO labels (others are ignored)."""
+    return {COCO_LABELS.index(lab): QUERY_THRESHOLDS.get(lab, QUERY_DEFAULT) for lab in labels if lab in COCO_LABELS}
+
+
 class CenterNetDetector:
     name = "centernet"
 
@@ -77,11 +168,30 @@ class CenterNetDetector:
     def vocabulary(self) -> tuple[str, ...]:
         return COCO_LABELS
 
-    def set_queries(self, queries: list[str]) -> None:
-        """Closed set: the caller matches queries to COCO labels (stages.detect.vocab)."""
+    # COCO channel -> threshold of the query readout; empty: top-k only
+    queries: Mapping[int, float] = MappingProxyType({})
 
-    def detect(self, frame: FrameInput) -> Detections:
+    def set_queries(self, queries: list[str]) -> None:
+        """Read these COCO labels (matched by the caller, stages.detect.vocab) from the heatmap at
+        their own thresholds, beside the top-k of the rest; unknown names are ignored, [] clears."""
+        self.queries = query_thresholds(queries)
+
+    def heads(self, frame: FrameInput) -> Heads:
+        """The graph's top-k rows, heatmap and `wh` for one frame (one run of the graph)."""
         h, w = frame.rgb.shape[:2]
         x, sx, sy = preprocess(frame.rgb, self.size, self.fit)
-        raw = self.model.run({INPUT: x}, [DETECTIONS])[DETECTIONS][0]
-        return postprocess(raw, w, h, sx, sy, self.threshold)
+        out = self.model.run({INPUT: x}, [DETECTIONS, KEYPOINTS, WH])
+        return Heads(out[DETECTIONS][0], out[KEYPOINTS][0], out[WH][0], w, h, sx, sy)
+
+    def topk(self, heads: Heads) -> Detections:
+        return postprocess(heads.raw, heads.width, heads.height, heads.sx, heads.sy, self.threshold)
+
+    def detect(self, frame: FrameInput) -> Detections:
+        if not self.queries:
+            h, w = frame.rgb.shape[:2]
+            x, sx, sy = preprocess(frame.rgb, self.size, self.fit)
+            raw = self.model.run({INPUT: x}, [DETECTIONS])[DETECTIONS][0]
+            return postprocess(raw, w, h, sx, sy, self.threshold)
+        heads = self.heads(frame)
+        queried = {COCO_LABELS[c] for c in self.queries}
+        return merge_readouts(self.topk(heads), query_readout(heads, self.queries), queried)

@@ -110,6 +110,8 @@ class DetectStage(Stage):
             return
         m = match_labels(category, self.detector.vocabulary, threshold=self.p.match_threshold)
         self.target_labels = m.labels
+        if self.detector.name == "centernet":  # read the target's heatmap channels at their own thresholds
+            self.detector.set_queries(list(m.labels))
         if not m.matched:
             best = max(m.similarity, key=m.similarity.get) if m.similarity else None
             self.ctx.log.warning("target %r matches no label of detector %s (closest: %r at %.2f)", category,

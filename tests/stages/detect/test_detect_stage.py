@@ -10,6 +10,7 @@ import pytest
 from pipeline.stage import StageContext
 from shm import ArraySpec, Message, MessageSpec
 from shm.layout import CellLayout
+from stages.detect.base import Detections
 from stages.detect.semantic import SemanticParams
 from stages.detect.stage import DetectParams, DetectStage
 from stages.sim.scene import CATEGORY_ID
@@ -79,3 +80,38 @@ def test_missing_weights_are_refused_when_the_graph_is_checked(monkeypatch: pyte
     monkeypatch.setenv("RTNAV_CACHE", str(tmp_path))
     with pytest.raises(ValueError, match="CenterNet weights missing"):
         DetectStage.check_channels({"obs": OBS}, {"detections": DETS}, DetectParams(backend="centernet"))
+
+
+class FakeCenterNet:
+    """Stands in for the centernet backend: records the queries the stage sets."""
+
+    name = "centernet"
+    threshold = 0.25
+
+    def __init__(self) -> None:
+        self.queries: list[list[str]] = []
+
+    @property
+    def vocabulary(self) -> tuple[str, ...]:
+        from stages.detect.centernet_model import COCO_LABELS
+
+        return COCO_LABELS
+
+    def set_queries(self, queries: list[str]) -> None:
+        self.queries.append(list(queries))
+
+    def detect(self, frame) -> Detections:
+        return Detections()
+
+
+def test_centernet_is_queried_with_the_episode_target(monkeypatch: pytest.MonkeyPatch) -> None:
+    fake = FakeCenterNet()
+    monkeypatch.setattr("stages.detect.stage.make_detector", lambda p, threads=1: fake)
+    p = DetectParams(backend="centernet")
+    s = DetectStage()
+    s.setup(StageContext("detect", "r", p, "real", None, 100.0, {"obs": OBS}, {"detections": DETS}, 1,
+                         logging.getLogger("detect")))
+    s.step({"obs": obs(0, "sofa")})
+    s.step({"obs": obs(0, "sofa")})
+    s.step({"obs": obs(1, "fireplace")})
+    assert fake.queries == [["couch"], []]  # once per episode; an unmatched target clears the queries
