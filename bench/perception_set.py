@@ -12,7 +12,7 @@ import numpy as np
 from stages.detect.base import Detections, box_iou, boxes_of_instances
 from stages.sim.assets.catalogue import Model
 from stages.sim.kinematics import Pose
-from stages.sim.render import CameraConfig, Frame, Renderer
+from stages.sim.render import FLAT, CameraConfig, Frame, Renderer, ShadingConfig
 from stages.sim.scene import CATEGORIES, CATEGORY_ID
 from stages.sim.scenegen import generate_scene
 from stages.sim.scenes import navgrid_of
@@ -51,8 +51,10 @@ def truths_of(frame: Frame) -> list[Truth]:
 
 
 def render_set(catalogue: list[Model], width: int = 320, height: int = 240, seeds: tuple[int, ...] = SCENE_SEEDS,
-               views_per_object: int = 2, threads: int = 2) -> list[Sample]:
-    """Renders where a goal-category object is the view's subject (others may be in view too)."""
+               views_per_object: int = 2, threads: int = 2, shading: ShadingConfig = FLAT) -> list[Sample]:
+    """Renders where a goal-category object is the view's subject (others may be in view too). The
+    views are chosen on the instance masks, which do not depend on `shading`: every shading gets the
+    same poses."""
     rng = np.random.default_rng(0)
     cam = CameraConfig(width, height)
     wanted = {CATEGORY_ID[c] for c in GOAL_CATEGORIES.values()}
@@ -60,7 +62,7 @@ def render_set(catalogue: list[Model], width: int = 320, height: int = 240, seed
     for seed in seeds:
         scene = generate_scene(seed, catalogue)
         grid = navgrid_of(scene)
-        renderer = Renderer(scene, cam, threads=threads)
+        renderer = Renderer(scene, cam, threads=threads, shading=shading)
         rows, cols = np.nonzero(grid.free)
         xs, zs = grid.centre(rows, cols)
         for obj in scene.objects:

@@ -1,16 +1,25 @@
 """CPU renderer on Open3D's RaycastingScene (Embree): RGB, depth, instance and category masks.
 
-One ray per pixel through a pinhole camera (horizontal FoV, height, pitch). Colour is the hit
-triangle's material (its texture sampled at the hit's UV, nearest texel) shaded by the angle
-between the surface and the ray plus an ambient term. Depth is the distance along the optical
-axis in metres, clipped to the sensor range like Habitat's depth sensor.
+One ray per pixel through a pinhole camera (horizontal FoV, height, pitch). Depth is the distance
+along the optical axis in metres, clipped to the sensor range like Habitat's depth sensor. Colour
+is the hit triangle's material (its texture sampled at the hit's UV, nearest texel), shaded by
+`ShadingConfig.mode`:
+
+- `flat` (the original baseline): the angle between the face and the ray plus an ambient term;
+- `lit`: the irradiance baked once per scene (stages.sim.lighting: ceiling lights with soft
+  shadows, coloured ambient with ambient occlusion, smooth per-corner normals) interpolated at the
+  hit, times the albedo in linear light, tone-mapped and gamma-encoded through a lookup table; then
+  the camera: a Gaussian blur (optics, and it smooths aliased edges) and sensor noise from a fixed
+  seeded tile placed by a hash of the pose, so a pose always gives the same image.
 """
 
 from __future__ import annotations
 
 import math
+import zlib
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import open3d as o3d
 
@@ -30,6 +39,24 @@ class CameraConfig:
     max_depth: float = 5.0
 
 
+@dataclass(frozen=True)
+class ShadingConfig:
+    """How RGB is made; `flat` is the original renderer, kept as the baseline."""
+
+    mode: str = "flat"  # flat | lit
+    exposure: float = 1.0  # lit: scales the baked irradiance before tone mapping
+    blur_sigma: float = 0.0  # lit: Gaussian blur in pixels (0: none)
+    noise_std: float = 0.0  # lit: sensor noise in 8-bit levels (0: none)
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("flat", "lit"):
+            raise ValueError(f"shading must be 'flat' or 'lit', not {self.mode!r}")
+
+
+FLAT = ShadingConfig()
+LIT = ShadingConfig("lit", exposure=1.0, blur_sigma=0.6, noise_std=2.0)  # the measured default of `lit`
+
+
 @dataclass
 class Frame:
     rgb: np.ndarray  # (H, W, 3) uint8
@@ -39,14 +66,23 @@ class Frame:
 
 
 class Renderer:
-    def __init__(self, scene: Scene, camera: CameraConfig, threads: int = 0):
+    def __init__(self, scene: Scene, camera: CameraConfig, threads: int = 0,
+                 shading: ShadingConfig = FLAT):
         self.scene = scene
         self.camera = camera
         self.threads = threads
+        self.shading = shading
         self.rc = o3d.t.geometry.RaycastingScene(nthreads=threads) if threads else o3d.t.geometry.RaycastingScene()
         mesh = o3d.t.geometry.TriangleMesh()
-        mesh.vertex.positions = o3d.core.Tensor(scene.vertices, o3d.core.float32)
-        mesh.triangle.indices = o3d.core.Tensor(scene.triangles, o3d.core.int32)
+        self.lit = None
+        if shading.mode == "lit":
+            from stages.sim.lighting import baked
+
+            self.lit = baked(scene, threads)
+            self._lit_setup()
+        verts, tris = (self.lit.vertices, self.lit.triangles) if self.lit else (scene.vertices, scene.triangles)
+        mesh.vertex.positions = o3d.core.Tensor(verts, o3d.core.float32)
+        mesh.triangle.indices = o3d.core.Tensor(tris, o3d.core.int32)
         self.rc.add_triangles(mesh)
         self._colors = np.stack([m.color for m in scene.materials]).astype(np.float32)
         self._textures = [m.texture for m in scene.materials]
@@ -69,7 +105,18 @@ class Renderer:
         rays = np.concatenate([np.broadcast_to(origin, dirs.shape), dirs], axis=1)
         return rays, forward
 
+    def _lit_setup(self) -> None:
+        from stages.sim.tonemap import decode_lut, encode_lut
+
+        self._to_linear = decode_lut()
+        self._encode, self._encode_scale = encode_lut()
+        w, h = self.camera.width, self.camera.height
+        rng = np.random.default_rng(zlib.crc32(f"noise-{w}x{h}".encode()))
+        self._noise = rng.normal(0.0, 1.0, (2 * h, 2 * w, 3)).astype(np.float32) * self.shading.noise_std
+
     def render(self, pose: Pose, masks: bool = True) -> Frame:
+        if self.lit is not None:
+            return self._render_lit(pose, masks)
         cam = self.camera
         rays, forward = self._rays(pose)
         hit = self.rc.cast_rays(o3d.core.Tensor(rays), nthreads=self.threads)
@@ -97,12 +144,12 @@ class Renderer:
         return frame
 
     def _sample_textures(self, color: np.ndarray, mat: np.ndarray, tri: np.ndarray, bary: np.ndarray,
-                         valid: np.ndarray) -> None:
+                         valid: np.ndarray, tri_uv: np.ndarray | None = None) -> None:
         textured = valid & self._textured[mat]
         if not textured.any():
             return
         idx = np.nonzero(textured)[0]
-        uvs = self.scene.tri_uv[tri[idx]]  # (K, 3, 2)
+        uvs = (self.scene.tri_uv if tri_uv is None else tri_uv)[tri[idx]]  # (K, 3, 2)
         b1, b2 = bary[idx, 0:1], bary[idx, 1:2]
         uv = (1 - b1 - b2) * uvs[:, 0] + b1 * uvs[:, 1] + b2 * uvs[:, 2]
         for m in np.unique(mat[idx]):
@@ -112,3 +159,40 @@ class Renderer:
             px = (np.mod(uv[sel, 0], 1.0) * (tw - 1)).astype(np.int64)
             py = ((1 - np.mod(uv[sel, 1], 1.0)) * (th - 1)).astype(np.int64)
             color[idx[sel]] = tex[py, px]
+
+    def _render_lit(self, pose: Pose, masks: bool) -> Frame:
+        cam, lit, sh = self.camera, self.lit, self.shading
+        assert lit is not None
+        rays, forward = self._rays(pose)
+        hit = self.rc.cast_rays(o3d.core.Tensor(rays), nthreads=self.threads)
+        t = hit["t_hit"].numpy()
+        valid = np.isfinite(t)
+        tri = np.where(valid, hit["primitive_ids"].numpy(), 0).astype(np.int64)
+        dirs = rays[:, 3:]
+        depth = np.where(valid, t * (dirs @ forward), cam.max_depth)
+        depth = np.clip(depth, cam.min_depth, cam.max_depth).astype(np.float32)
+        mat = lit.tri_material[tri]
+        bary = hit["primitive_uvs"].numpy()
+        color = self._colors[mat]
+        if self._textured.any():
+            self._sample_textures(color, mat, tri, bary, valid, lit.tri_uv)
+        back = np.einsum("ij,ij->i", hit["primitive_normals"].numpy(), dirs) > 0
+        irr = lit.irradiance[tri, back.astype(np.int64)].astype(np.float32)  # (K, 3 corners, 3)
+        b1, b2 = bary[:, 0:1], bary[:, 1:2]
+        e = (1 - b1 - b2) * irr[:, 0] + b1 * irr[:, 1] + b2 * irr[:, 2]
+        linear = self._to_linear[color.astype(np.uint8)] * e
+        idx = np.minimum((linear * (self._encode_scale * sh.exposure)).astype(np.int32), len(self._encode) - 1)
+        rgb = np.where(valid[:, None], self._encode[idx], 0).astype(np.uint8).reshape(cam.height, cam.width, 3)
+        if sh.blur_sigma > 0:
+            rgb = cv2.GaussianBlur(rgb, (0, 0), sh.blur_sigma)
+        if sh.noise_std > 0:
+            key = zlib.crc32(np.array([pose.x, pose.z, pose.yaw, pose.pitch], np.float64).tobytes())
+            dy, dx = key % cam.height, (key // cam.height) % cam.width
+            noisy = rgb + self._noise[dy:dy + cam.height, dx:dx + cam.width]
+            rgb = np.clip(noisy, 0, 255).astype(np.uint8)
+        frame = Frame(rgb, depth.reshape(cam.height, cam.width))
+        if masks:
+            inst = np.where(valid, lit.tri_instance[tri], 0).astype(np.int32)
+            frame.instance = inst.reshape(cam.height, cam.width)
+            frame.category = self.scene.instance_category[frame.instance]
+        return frame

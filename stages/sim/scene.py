@@ -50,6 +50,7 @@ class Scene:
     floor_y: float = 0.0
     ceiling_y: float = 2.5
     instance_category: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int32))  # id -> category id
+    lit: object | None = field(default=None, repr=False, compare=False)  # stages.sim.lighting.LitMesh, once baked
 
     def objects_of(self, category: str) -> list[SceneObject]:
         return [o for o in self.objects if o.category == category]
