@@ -3,12 +3,16 @@
     python -m bench.perception [--json] [--quick]
 
 - detector: CenterNet ms per frame at its 512x512 input, 1 and 2 torch threads (median);
-- recall/precision per category of CenterNet at its threshold on a fixed, seeded set of 320x240
-  renders (bench.perception_set), a hit being IoU >= 0.5 with an object covering >= 2% of the
-  image; detector labels are mapped to categories by the same MiniLM matching the agent uses;
-  letterboxed input (our default) beside stretched input (human's);
+- recall/precision per category of CenterNet on a fixed, seeded set of 320x240 renders
+  (bench.perception_set, scenes 101-108, never used for tuning), a hit being IoU >= 0.5 with an
+  object covering >= 2% of the image; detector labels are mapped to categories by the same MiniLM
+  matching the agent uses; two readouts: `topk` (the graph's top-k at the threshold, 0.25) and
+  `query` (the category's heatmap channels at their own thresholds, as after `set_queries`; chosen
+  by bench.query_thresholds on scenes 201-208); each for the original `flat` renders and the `lit`
+  ones (`--shading`, default both, on the same poses); letterboxed input (our default) beside
+  stretched input (human's) for flat top-k;
 - mask_iou: the box-prompted depth mask (MobileSAM stand-in) against the simulator's instance
-  mask, prompted with the true box, mean over those objects;
+  mask, prompted with the true box, mean over those objects (per shading);
 - map_update: obstacle map + explored area from one 320x240 depth frame; frontiers: extraction
   on a 1000x1000 map built along a path through a generated apartment;
 - runner_vs_tfjs: our torch runner against the TF.js outputs kept as test fixtures.
@@ -29,16 +33,18 @@ from bench.perception_set import CategoryScore, render_set, score
 from bench.stats import machine, table
 from pipeline.errors import UserError
 from stages.detect.base import Detections, FrameInput
-from stages.detect.centernet import COCO_LABELS, CenterNetDetector
+from stages.detect.centernet import COCO_LABELS, CenterNetDetector, query_readout, query_thresholds
 from stages.detect.masks import box_mask, floor_pixels, mask_iou
 from stages.detect.reference_check import max_abs_err_vs_reference
 from stages.detect.vocab import match_labels
 from stages.sim.assets.catalogue import load_catalogue
-from stages.sim.render import CameraConfig
+from stages.sim.render import FLAT, LIT, CameraConfig, ShadingConfig
 
 CATEGORIES = ("couch", "bed", "toilet", "tv", "chair", "plant")
 GOAL_NAME = {"couch": "sofa", "bed": "bed", "toilet": "toilet", "tv": "tv_monitor", "chair": "chair",
              "plant": "plant"}  # what an HM3D episode calls each
+SHADINGS: dict[str, ShadingConfig] = {"flat": FLAT, "lit": LIT}
+READOUTS = ("topk", "query")
 
 
 def label_map() -> dict[str, str]:
@@ -56,6 +62,41 @@ def as_categories(det: Detections, labels: dict[str, str]) -> Detections:
     return Detections(d.boxes, d.scores, [labels[lab] for lab in d.labels])
 
 
+def suffix(shading: str, readout: str) -> str:
+    """Case-name suffix: '' for the original (flat, top-k), else '.lit', '.query', '.lit.query'."""
+    return ("" if shading == "flat" else f".{shading}") + ("" if readout == "topk" else f".{readout}")
+
+
+def score_readouts(det: CenterNetDetector, samples: list, labels: dict[str, str]
+                   ) -> dict[str, dict[str, CategoryScore]]:
+    """Per readout and category, on one graph run per render: the top-k at det.threshold, and each
+    category's own channels read from the heatmap (what the detect stage does for its target)."""
+    coco_of: dict[str, list[str]] = {}
+    for lab, cat in labels.items():
+        coco_of.setdefault(cat, []).append(lab)
+    out = {r: {c: CategoryScore() for c in CATEGORIES} for r in READOUTS}
+    for s in samples:
+        heads = det.heads(FrameInput(s.frame.rgb))
+        topk = as_categories(det.topk(heads), labels)
+        for c in CATEGORIES:
+            score(topk, s.truth, c, out["topk"][c])
+            query = as_categories(query_readout(heads, query_thresholds(coco_of.get(c, []))), labels)
+            score(query, s.truth, c, out["query"][c])
+    return out
+
+
+def mask_ious(samples: list) -> list[float]:
+    ious = []
+    cam = CameraConfig()
+    for s in samples:
+        floor = floor_pixels(s.frame.depth, cam.hfov_deg, cam.camera_height, s.pose.pitch)
+        for t in s.truth:
+            if t.category in CATEGORIES and t.coverage >= 0.02:
+                m = box_mask(s.frame.depth, t.box, max_depth=cam.max_depth, floor=floor)
+                ious.append(mask_iou(m, s.frame.instance == t.instance))
+    return ious
+
+
 def time_detector(det: CenterNetDetector, frames: list[np.ndarray], threads: int) -> list[float]:
     torch.set_num_threads(threads)
     det.detect(FrameInput(frames[0]))  # warm-up
@@ -71,7 +112,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.perception", description=__doc__.split("\n")[0])
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--quick", action="store_true", help="fewer scenes and repetitions (a smoke run)")
+    ap.add_argument("--shading", choices=("flat", "lit", "both"), default="both",
+                    help="renders scored: the original flat shading, the lit one, or both side by side")
     args = ap.parse_args(argv)
+    shadings = ("flat", "lit") if args.shading == "both" else (args.shading,)
     try:
         catalogue = load_catalogue()
         det = CenterNetDetector()
@@ -79,7 +123,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     seeds = (101, 102) if args.quick else None
-    samples = render_set(catalogue, seeds=seeds) if seeds else render_set(catalogue)
+    sets = {sh: render_set(catalogue, seeds=seeds, shading=SHADINGS[sh]) if seeds
+            else render_set(catalogue, shading=SHADINGS[sh]) for sh in shadings}
+    samples = sets[shadings[0]]
     reps = 5 if args.quick else 20
     frames = [s.frame.rgb for s in samples[:reps]]
     results: list[dict] = []
@@ -88,32 +134,42 @@ def main(argv: list[str] | None = None) -> int:
         results.append({"name": "detector", "backend": "centernet", "threads": threads, "input": "512x512",
                         "p50_ms": float(np.median(t)), "p95_ms": float(np.percentile(t, 95)), "frames": len(t)})
     labels = label_map()
-    per_fit: dict[str, dict[str, CategoryScore]] = {}
-    for fit in ("letterbox", "stretch"):
-        det.fit = fit
-        scores = {c: CategoryScore() for c in CATEGORIES}
-        for s in samples:
+    stretch: dict[str, CategoryScore] = {}
+    if "flat" in shadings:
+        det.fit = "stretch"
+        stretch = {c: CategoryScore() for c in CATEGORIES}
+        for s in sets["flat"]:
             d = as_categories(det.detect(FrameInput(s.frame.rgb)), labels)
             for c in CATEGORIES:
-                score(d, s.truth, c, scores[c])
-        per_fit[fit] = scores
-    det.fit = "letterbox"
-    for c in CATEGORIES:
-        sc, st = per_fit["letterbox"][c], per_fit["stretch"][c]
-        common = {"category": c, "threshold": det.threshold, "objects": sc.truths}
-        results.append({"name": f"recall.{c}", "value": sc.recall, "stretch": st.recall, **common})
-        results.append({"name": f"precision.{c}", "value": sc.precision, "stretch": st.precision,
-                        "detections": sc.true_pos + sc.false_pos, **common})
-    ious = []
-    cam = CameraConfig()
-    for s in samples:
-        floor = floor_pixels(s.frame.depth, cam.hfov_deg, cam.camera_height, s.pose.pitch)
-        for t in s.truth:
-            if t.category in CATEGORIES and t.coverage >= 0.02:
-                m = box_mask(s.frame.depth, t.box, max_depth=cam.max_depth, floor=floor)
-                ious.append(mask_iou(m, s.frame.instance == t.instance))
-    results.append({"name": "mask_iou", "value": float(np.mean(ious)), "median": float(np.median(ious)),
-                    "objects": len(ious)})
+                score(d, s.truth, c, stretch[c])
+        det.fit = "letterbox"
+    for sh in shadings:
+        by_readout = score_readouts(det, sets[sh], labels)
+        for readout in READOUTS:
+            tail = suffix(sh, readout)
+            recalls, precisions = [], []
+            for c in CATEGORIES:
+                sc = by_readout[readout][c]
+                coco = [lab for lab, cat in labels.items() if cat == c]
+                thr = det.threshold if readout == "topk" else {
+                    COCO_LABELS[k]: v for k, v in query_thresholds(coco).items()}
+                common = {"category": c, "shading": sh, "readout": readout, "threshold": thr, "objects": sc.truths}
+                r = {"name": f"recall.{c}{tail}", "value": sc.recall, **common}
+                p = {"name": f"precision.{c}{tail}", "value": sc.precision, "detections": sc.true_pos + sc.false_pos,
+                     **common}
+                if sh == "flat" and readout == "topk":
+                    r["stretch"], p["stretch"] = stretch[c].recall, stretch[c].precision
+                results += [r, p]
+                recalls.append(sc.recall)
+                precisions.append(sc.precision)
+            results.append({"name": f"recall.mean{tail}", "value": float(np.nanmean(recalls)), "shading": sh,
+                            "readout": readout})
+            results.append({"name": f"precision.mean{tail}", "value": float(np.nanmean(precisions))
+                            if not np.isnan(precisions).all() else float("nan"), "shading": sh, "readout": readout})
+    for sh in shadings:
+        ious = mask_ious(sets[sh])
+        results.append({"name": "mask_iou" + ("" if sh == "flat" else f".{sh}"), "shading": sh,
+                        "value": float(np.mean(ious)), "median": float(np.median(ious)), "objects": len(ious)})
     torch.set_num_threads(1)
     mu = time_map_update(10 if args.quick else 40)
     results.append({"name": "map_update", "width": 320, "height": 240, "p50_ms": float(np.median(mu)),
@@ -128,28 +184,47 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"bench": "perception", "machine": machine(), "results": clean, **extra}, indent=1))
         return 0
     m = machine()
-    print(f"perception benchmark: {len(samples)} renders at 320x240; {m['cpus']} CPUs ({m['cpu']})")
+    print(f"perception benchmark: {len(samples)} renders at 320x240 ({' and '.join(shadings)} shading); "
+          f"{m['cpus']} CPUs ({m['cpu']})")
     print(table([r for r in results if r["name"] == "detector"],
                 [("backend", "detector", ""), ("input", "input", ""), ("threads", "threads", "d"),
                  ("p50_ms", "p50 ms", ".1f"), ("p95_ms", "p95 ms", ".1f")]))
+    by = {r["name"]: r for r in results}
     rows = []
-    for c in CATEGORIES:
-        r = next(x for x in results if x["name"] == f"recall.{c}")
-        p = next(x for x in results if x["name"] == f"precision.{c}")
-        rows.append({"category": c, "objects": r["objects"], "recall": r["value"], "precision": p["value"],
-                     "recall_s": r["stretch"], "precision_s": p["stretch"]})
-    print(f"\ncenternet at threshold {det.threshold} (IoU >= 0.5, objects covering >= 2%):")
-    print(table(rows, [("category", "category", ""), ("objects", "objects", "d"), ("recall", "recall", ".2f"),
-                       ("precision", "precision", ".2f"), ("recall_s", "recall (stretched)", ".2f"),
-                       ("precision_s", "precision (stretched)", ".2f")]))
+    for c in (*CATEGORIES, "mean"):
+        first = by.get(f"recall.{c}{suffix(shadings[0], 'topk')}", {})
+        row: dict = {"category": c, "objects": first.get("objects", -1)}
+        for sh in shadings:
+            for readout in READOUTS:
+                tail = suffix(sh, readout)
+                row[f"r{tail}"] = by[f"recall.{c}{tail}"]["value"]
+                row[f"p{tail}"] = by[f"precision.{c}{tail}"]["value"]
+        if "flat" in shadings and c != "mean":
+            row["r_s"], row["p_s"] = by[f"recall.{c}"]["stretch"], by[f"precision.{c}"]["stretch"]
+        rows.append(row)
+    cols = [("category", "category", ""), ("objects", "objects", "d")]
+    for sh in shadings:
+        for readout in READOUTS:
+            tail = suffix(sh, readout)
+            cols += [(f"r{tail}", f"R {sh} {readout}", ".2f"), (f"p{tail}", f"P {sh} {readout}", ".2f")]
+    if "flat" in shadings:
+        cols += [("r_s", "R flat stretched", ".2f"), ("p_s", "P flat stretched", ".2f")]
+    for r in rows:
+        for key, _, _ in cols:
+            r.setdefault(key, float("nan"))
+    print(f"\ncenternet, recall (R) and precision (P): top-k at threshold {det.threshold}, query at each "
+          "category's own thresholds (IoU >= 0.5, objects covering >= 2%):")
+    print(table(rows, cols))
     print()
     print(table([r for r in results if r["name"] in ("map_update", "frontiers")],
                 [("name", "mapping", ""), ("width", "width", "d"), ("height", "height", "d"),
                  ("p50_ms", "p50 ms", ".2f"), ("p95_ms", "p95 ms", ".2f")]))
-    iou = next(r for r in results if r["name"] == "mask_iou")
     err = next(r for r in results if r["name"] == "runner_vs_tfjs")
-    print(f"\nmask IoU (box-prompted depth mask vs instance mask): mean {iou['value']:.3f}, "
-          f"median {iou['median']:.3f} over {iou['objects']} objects")
+    print()
+    for sh in shadings:
+        iou = by["mask_iou" + ("" if sh == "flat" else f".{sh}")]
+        print(f"mask IoU, {sh} renders (box-prompted depth mask vs instance mask): mean {iou['value']:.3f}, "
+              f"median {iou['median']:.3f} over {iou['objects']} objects")
     print(f"torch runner vs TF.js reference: max abs error {err['max_abs_err']:.2e}")
     return 0
 

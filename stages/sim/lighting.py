@@ -2,7 +2,7 @@
 
 `bake(scene)` returns a `LitMesh`: the scene's triangles with the long ones subdivided (floors,
 walls and ceilings are a few big triangles, too coarse to carry a light pool or a contact shadow
-per vertex), per-corner smooth normals (area-weighted vertex normals, kept where they are within
+per vertex), per-corner smooth normals (angle-weighted vertex normals, kept where they are within
 `crease_deg` of the face, else the face's own: cushions round, boxes stay boxes), and per corner
 and side of every triangle the linear RGB irradiance of:
 
@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 
+from stages.sim.assets.models import Material
+from stages.sim.patterns import pattern_structure
 from stages.sim.scene import Scene
 
 
@@ -32,7 +34,7 @@ class LightingConfig:
     max_split: int = 48  # at most this many segments per edge
     crease_deg: float = 40.0
     light_color: tuple[float, float, float] = (1.0, 0.93, 0.82)  # warm white
-    light_power: float = 2.5  # irradiance at 1 m straight under a light, in albedo units
+    light_power: float = 4.5  # irradiance at 1 m straight under a light, in albedo units (measured: 2.5 -> 4.5 helps)
     light_spacing: float = 3.2  # m between a room's lights (at most 2 x 2 per room)
     light_radius: float = 0.25  # m, the area light's disc
     light_drop: float = 0.25  # m below the ceiling (a pendant lamp)
@@ -41,6 +43,7 @@ class LightingConfig:
     ao_rays: int = 16  # per side
     ao_radius: float = 0.6  # m
     ao_strength: float = 0.85  # 1: fully occluded ambient is black
+    patterns: bool = True  # planks or tiles on floors, skirting and grain on walls (stages.sim.patterns)
     seed: int = 0
 
 
@@ -54,9 +57,10 @@ class LitMesh:
     tri_material: np.ndarray  # (M,) int32
     tri_uv: np.ndarray  # (M, 3, 2) float32
     corner_normals: np.ndarray  # (M, 3, 3) float32 unit
-    irradiance: np.ndarray  # (M, 2, 3, 3) float16: side (front = the winding's normal, back), corner, RGB
+    irradiance: np.ndarray  # (M, 2, 3, 3) float32: side (front = the winding's normal, back), corner, RGB
     ao: np.ndarray  # (N,) float32 in [0, 1] per unique position's front side (1: open)
     lights: np.ndarray  # (L, 3) float32 light centres
+    materials: list[Material]  # the scene's, then the floor and wall patterns (tri_material indexes these)
 
 
 def subdivide(vertices: np.ndarray, triangles: np.ndarray, max_edge: float, max_split: int = 48
@@ -113,14 +117,19 @@ def corner_normals(vertices: np.ndarray, triangles: np.ndarray, crease_deg: floa
     """Per-corner unit normals (M, 3, 3), the unit face normals (M, 3), and the welded positions
     (U, 3) with each corner's index into them (M, 3) and their smooth normals (U, 3).
 
-    A corner takes the area-weighted normal of all faces at its (welded) position when that is
+    A corner takes the angle-weighted normal of all faces at its (welded) position when that is
     within `crease_deg` of its own face, else the face normal: sharp edges stay sharp."""
     p = vertices[triangles]
     cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # length: twice the area
     face = cross / np.maximum(np.linalg.norm(cross, axis=1, keepdims=True), 1e-12)
     pos, inv = weld(vertices)
     corner = inv[triangles]  # (M, 3) into pos
-    acc = np.stack([np.bincount(corner.reshape(-1), np.repeat(cross[:, d], 3), minlength=len(pos))
+    e1 = np.roll(p, -1, axis=1) - p  # at each corner: to the next corner and to the previous one
+    e2 = np.roll(p, 1, axis=1) - p
+    cos = np.einsum("mkd,mkd->mk", e1, e2) / np.maximum(np.linalg.norm(e1, axis=2) * np.linalg.norm(e2, axis=2), 1e-12)
+    angle = np.arccos(np.clip(cos, -1, 1))  # angle-weighted: a cube's corner gets the diagonal, not a bias
+    contrib = face[:, None, :] * angle[..., None]  # (M, 3, 3)
+    acc = np.stack([np.bincount(corner.reshape(-1), contrib[..., d].reshape(-1), minlength=len(pos))
                     for d in range(3)], axis=1)
     smooth = acc / np.maximum(np.linalg.norm(acc, axis=1, keepdims=True), 1e-12)
     cn = smooth[corner]  # (M, 3, 3)
@@ -247,10 +256,16 @@ def bake(scene: Scene, cfg: LightingConfig = LightingConfig(), threads: int = 0)
         irr[:, 1] += np.maximum(-cos, 0) * e
     light_rgb = np.asarray(cfg.light_color, np.float32)
     amb_rgb = np.asarray(cfg.ambient_color, np.float32)
-    out = np.empty((len(t), 2, 3, 3), np.float16)
+    out = np.empty((len(t), 2, 3, 3), np.float32)
     for s in range(2):
-        out[:, s] = (irr[:, s, :, None] * light_rgb + ambient[s][corner][..., None] * amb_rgb).astype(np.float16)
-    return LitMesh(v, t, scene.tri_instance[parent], scene.tri_material[parent], uv, cn, out, ao[0], lights)
+        out[:, s] = irr[:, s, :, None] * light_rgb + ambient[s][corner][..., None] * amb_rgb
+    inst = scene.tri_instance[parent]
+    if cfg.patterns:
+        mat, uv, materials = pattern_structure(v, t, inst, scene.tri_material[parent], uv, scene.materials,
+                                               scene.floor_y, cfg.seed)
+    else:
+        mat, materials = scene.tri_material[parent], list(scene.materials)
+    return LitMesh(v, t, inst, mat, uv, cn, out, ao[0], lights, materials)
 
 
 DEFAULT_CONFIG = LightingConfig()

@@ -79,14 +79,16 @@ class Renderer:
             from stages.sim.lighting import baked
 
             self.lit = baked(scene, threads)
-            self._lit_setup()
         verts, tris = (self.lit.vertices, self.lit.triangles) if self.lit else (scene.vertices, scene.triangles)
         mesh.vertex.positions = o3d.core.Tensor(verts, o3d.core.float32)
         mesh.triangle.indices = o3d.core.Tensor(tris, o3d.core.int32)
         self.rc.add_triangles(mesh)
-        self._colors = np.stack([m.color for m in scene.materials]).astype(np.float32)
-        self._textures = [m.texture for m in scene.materials]
+        materials = self.lit.materials if self.lit else scene.materials
+        self._colors = np.stack([m.color for m in materials]).astype(np.float32)
+        self._textures = [m.texture for m in materials]
         self._textured = np.array([t is not None for t in self._textures])
+        if self.lit:
+            self._lit_setup()
         w, h = camera.width, camera.height
         f = (w / 2) / math.tan(math.radians(camera.hfov_deg) / 2)
         u, v = np.meshgrid(np.arange(w) + 0.5 - w / 2, np.arange(h) + 0.5 - h / 2)
@@ -108,11 +110,17 @@ class Renderer:
     def _lit_setup(self) -> None:
         from stages.sim.tonemap import decode_lut, encode_lut
 
-        self._to_linear = decode_lut()
+        lin = decode_lut()
+        self._lin_colors = lin[self._colors.astype(np.uint8)]
+        self._lin_textures = [None if t is None else lin[t] for t in self._textures]
         self._encode, self._encode_scale = encode_lut()
+        m = len(self.lit.triangles)
+        self._irradiance = self.lit.irradiance.reshape(m * 2, 3, 3)  # float32: a cheap take
         w, h = self.camera.width, self.camera.height
         rng = np.random.default_rng(zlib.crc32(f"noise-{w}x{h}".encode()))
-        self._noise = rng.normal(0.0, 1.0, (2 * h, 2 * w, 3)).astype(np.float32) * self.shading.noise_std
+        noise = np.round(rng.normal(0.0, 1.0, (2 * h, 2 * w, 3)) * self.shading.noise_std)
+        self._noise_up = np.clip(noise, 0, 255).astype(np.uint8)  # added and subtracted with saturation
+        self._noise_down = np.clip(-noise, 0, 255).astype(np.uint8)
 
     def render(self, pose: Pose, masks: bool = True) -> Frame:
         if self.lit is not None:
@@ -144,7 +152,7 @@ class Renderer:
         return frame
 
     def _sample_textures(self, color: np.ndarray, mat: np.ndarray, tri: np.ndarray, bary: np.ndarray,
-                         valid: np.ndarray, tri_uv: np.ndarray | None = None) -> None:
+                         valid: np.ndarray, tri_uv: np.ndarray | None = None, textures: list | None = None) -> None:
         textured = valid & self._textured[mat]
         if not textured.any():
             return
@@ -153,7 +161,7 @@ class Renderer:
         b1, b2 = bary[idx, 0:1], bary[idx, 1:2]
         uv = (1 - b1 - b2) * uvs[:, 0] + b1 * uvs[:, 1] + b2 * uvs[:, 2]
         for m in np.unique(mat[idx]):
-            tex = self._textures[m]
+            tex = (self._textures if textures is None else textures)[m]
             sel = mat[idx] == m
             th, tw = tex.shape[:2]
             px = (np.mod(uv[sel, 0], 1.0) * (tw - 1)).astype(np.int64)
@@ -173,23 +181,26 @@ class Renderer:
         depth = np.clip(depth, cam.min_depth, cam.max_depth).astype(np.float32)
         mat = lit.tri_material[tri]
         bary = hit["primitive_uvs"].numpy()
-        color = self._colors[mat]
+        color = self._lin_colors[mat]
         if self._textured.any():
-            self._sample_textures(color, mat, tri, bary, valid, lit.tri_uv)
+            self._sample_textures(color, mat, tri, bary, valid, lit.tri_uv, self._lin_textures)
         back = np.einsum("ij,ij->i", hit["primitive_normals"].numpy(), dirs) > 0
-        irr = lit.irradiance[tri, back.astype(np.int64)].astype(np.float32)  # (K, 3 corners, 3)
-        b1, b2 = bary[:, 0:1], bary[:, 1:2]
-        e = (1 - b1 - b2) * irr[:, 0] + b1 * irr[:, 1] + b2 * irr[:, 2]
-        linear = self._to_linear[color.astype(np.uint8)] * e
+        irr = np.take(self._irradiance, tri * 2 + back, axis=0)  # (K, 3 corners, RGB)
+        weights = np.empty((len(tri), 3), np.float32)
+        weights[:, 1:] = bary
+        weights[:, 0] = 1 - bary[:, 0] - bary[:, 1]
+        linear = np.einsum("kc,kcd->kd", weights, irr) * color
+        if not valid.all():
+            linear[~valid] = 0
         idx = np.minimum((linear * (self._encode_scale * sh.exposure)).astype(np.int32), len(self._encode) - 1)
-        rgb = np.where(valid[:, None], self._encode[idx], 0).astype(np.uint8).reshape(cam.height, cam.width, 3)
+        rgb = self._encode[idx].reshape(cam.height, cam.width, 3)
         if sh.blur_sigma > 0:
             rgb = cv2.GaussianBlur(rgb, (0, 0), sh.blur_sigma)
         if sh.noise_std > 0:
             key = zlib.crc32(np.array([pose.x, pose.z, pose.yaw, pose.pitch], np.float64).tobytes())
             dy, dx = key % cam.height, (key // cam.height) % cam.width
-            noisy = rgb + self._noise[dy:dy + cam.height, dx:dx + cam.width]
-            rgb = np.clip(noisy, 0, 255).astype(np.uint8)
+            win = (slice(dy, dy + cam.height), slice(dx, dx + cam.width))
+            rgb = cv2.subtract(cv2.add(rgb, self._noise_up[win]), self._noise_down[win])
         frame = Frame(rgb, depth.reshape(cam.height, cam.width))
         if masks:
             inst = np.where(valid, lit.tri_instance[tri], 0).astype(np.int32)

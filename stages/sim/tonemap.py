@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 WHITE = 2.5  # linear value mapped to full white by the extended Reinhard curve
-BINS_PER_UNIT = 1024
+BINS_PER_UNIT = 8192  # fine enough that the darkest bins step by under one 8-bit level
 
 
 def decode_lut() -> np.ndarray:
