@@ -1,6 +1,7 @@
 """Rendering benchmark: frames per second of the CPU renderer on a generated apartment.
 
-    python -m bench.render [--json] [--frames N] [--shading flat|lit|both]
+    python -m bench.render [--json] [--frames N] [--shading flat|lit|both] [--no-build]
+    python -m bench.render --png docs/render_flat_vs_lit.png   # the same view before and after
 
 For 640x480, 320x240 and 160x120, with 1 and 2 ray-casting threads, RGB-D alone and RGB-D plus
 instance and category masks, at random navigable poses; with `both` (the default) the original
@@ -25,7 +26,9 @@ from pipeline.errors import UserError
 from stages.sim.assets.catalogue import load_catalogue
 from stages.sim.kinematics import Pose
 from stages.sim.lighting import baked
+from stages.sim.navgrid import NavGrid
 from stages.sim.render import FLAT, LIT, CameraConfig, Renderer
+from stages.sim.scene import Scene
 from stages.sim.scenegen import generate_scene
 from stages.sim.scenes import navgrid_of
 
@@ -47,12 +50,30 @@ def build_times(seed: int, catalogue: list) -> dict:
             "lit_triangles": len(lit.triangles), "scene_build_s": build, "bake_s": bake, "total_s": build + bake}
 
 
+def before_after(scene: Scene, grid: NavGrid, path: str, category: str = "couch") -> Pose:
+    """Write the same view, flat (left) and lit (right), at 640x480: the first `category` object
+    seen from the navigable cell nearest 2.5 m away. Returns the pose."""
+    import cv2
+
+    obj = (scene.objects_of(category) or scene.objects)[0]
+    rows, cols = np.nonzero(grid.free)
+    xs, zs = grid.centre(rows, cols)
+    ox, _, oz = obj.position
+    i = int(np.argmin(np.abs(np.hypot(xs - ox, zs - oz) - 2.5)))
+    pose = Pose(float(xs[i]), float(zs[i]), math.atan2(-(ox - xs[i]), -(oz - zs[i])), -0.1)
+    cam = CameraConfig(640, 480)
+    images = [Renderer(scene, cam, shading=SHADINGS[s]).render(pose, masks=False).rgb for s in ("flat", "lit")]
+    cv2.imwrite(path, cv2.cvtColor(np.concatenate(images, axis=1), cv2.COLOR_RGB2BGR))
+    return pose
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.render", description=__doc__.split("\n")[0])
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--frames", type=int, default=40, help="frames per case (default 40)")
     ap.add_argument("--shading", choices=("flat", "lit", "both"), default="both")
     ap.add_argument("--no-build", action="store_true", help="skip the bake of the largest val scene")
+    ap.add_argument("--png", metavar="PATH", help="only write the same view flat and lit side by side to PATH")
     args = ap.parse_args(argv)
     if args.frames < 3:
         print("bench.render: --frames must be at least 3", file=sys.stderr)
@@ -69,6 +90,11 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     grid = navgrid_of(scene)
     nav_s = time.perf_counter() - t0
+    if args.png:
+        pose = before_after(scene, grid, args.png)
+        print(f"{args.png}: scene gen-{SEED}, pose x={pose.x:.2f} z={pose.z:.2f} yaw={pose.yaw:.2f} "
+              f"pitch={pose.pitch:.2f}, 640x480, flat (left) and lit (right)")
+        return 0
     bake_s = None
     if "lit" in shadings:
         t0 = time.perf_counter()

@@ -57,6 +57,17 @@ FLAT = ShadingConfig()
 LIT = ShadingConfig("lit", exposure=1.0, blur_sigma=0.6, noise_std=2.0)  # the measured default of `lit`
 
 
+TEXTURE_MAX = 128  # lit: textures are area-averaged down to this (a mip level: less aliasing, a cache-sized atlas)
+
+
+def _fit(tex: np.ndarray, side: int) -> np.ndarray:
+    h, w = tex.shape[:2]
+    if max(h, w) <= side:
+        return tex
+    k = side / max(h, w)
+    return cv2.resize(tex, (max(1, round(w * k)), max(1, round(h * k))), interpolation=cv2.INTER_AREA)
+
+
 @dataclass
 class Frame:
     rgb: np.ndarray  # (H, W, 3) uint8
@@ -110,9 +121,16 @@ class Renderer:
     def _lit_setup(self) -> None:
         from stages.sim.tonemap import decode_lut, encode_lut
 
-        lin = decode_lut()
-        self._lin_colors = lin[self._colors.astype(np.uint8)]
-        self._lin_textures = [None if t is None else lin[t] for t in self._textures]
+        decode = decode_lut()
+        # every material as a texture (a plain colour as 1x1) in one flat atlas of linear RGB, so one
+        # gather colours every hit
+        textures = [_fit(t, TEXTURE_MAX) if t is not None else c.astype(np.uint8)[None, None]
+                    for t, c in zip(self._textures, self._colors, strict=True)]
+        h = np.array([t.shape[0] for t in textures], np.int32)
+        w = np.array([t.shape[1] for t in textures], np.int32)
+        self._tex_w, self._tex_w1, self._tex_h1 = w, (w - 1).astype(np.float32), (h - 1).astype(np.float32)
+        self._tex_off = np.concatenate([[0], np.cumsum(h * w)[:-1]]).astype(np.int32)
+        self._atlas = decode[np.concatenate([t.reshape(-1, 3) for t in textures])]
         self._encode, self._encode_scale = encode_lut()
         m = len(self.lit.triangles)
         self._irradiance = self.lit.irradiance.reshape(m * 2, 3, 3)  # float32: a cheap take
@@ -152,16 +170,16 @@ class Renderer:
         return frame
 
     def _sample_textures(self, color: np.ndarray, mat: np.ndarray, tri: np.ndarray, bary: np.ndarray,
-                         valid: np.ndarray, tri_uv: np.ndarray | None = None, textures: list | None = None) -> None:
+                         valid: np.ndarray) -> None:
         textured = valid & self._textured[mat]
         if not textured.any():
             return
         idx = np.nonzero(textured)[0]
-        uvs = (self.scene.tri_uv if tri_uv is None else tri_uv)[tri[idx]]  # (K, 3, 2)
+        uvs = self.scene.tri_uv[tri[idx]]  # (K, 3, 2)
         b1, b2 = bary[idx, 0:1], bary[idx, 1:2]
         uv = (1 - b1 - b2) * uvs[:, 0] + b1 * uvs[:, 1] + b2 * uvs[:, 2]
         for m in np.unique(mat[idx]):
-            tex = (self._textures if textures is None else textures)[m]
+            tex = self._textures[m]
             sel = mat[idx] == m
             th, tw = tex.shape[:2]
             px = (np.mod(uv[sel, 0], 1.0) * (tw - 1)).astype(np.int64)
@@ -181,14 +199,16 @@ class Renderer:
         depth = np.clip(depth, cam.min_depth, cam.max_depth).astype(np.float32)
         mat = lit.tri_material[tri]
         bary = hit["primitive_uvs"].numpy()
-        color = self._lin_colors[mat]
-        if self._textured.any():
-            self._sample_textures(color, mat, tri, bary, valid, lit.tri_uv, self._lin_textures)
-        back = np.einsum("ij,ij->i", hit["primitive_normals"].numpy(), dirs) > 0
-        irr = np.take(self._irradiance, tri * 2 + back, axis=0)  # (K, 3 corners, RGB)
-        weights = np.empty((len(tri), 3), np.float32)
+        weights = np.empty((len(tri), 3), np.float32)  # barycentric, for the UVs and the baked light
         weights[:, 1:] = bary
         weights[:, 0] = 1 - bary[:, 0] - bary[:, 1]
+        uv = np.einsum("kc,kcd->kd", weights, lit.tri_uv[tri])
+        uv -= np.floor(uv)
+        px = (uv[:, 0] * self._tex_w1[mat]).astype(np.int32)
+        py = ((1 - uv[:, 1]) * self._tex_h1[mat]).astype(np.int32)
+        color = self._atlas[self._tex_off[mat] + py * self._tex_w[mat] + px]  # nearest texel, linear RGB
+        back = np.einsum("ij,ij->i", hit["primitive_normals"].numpy(), dirs) > 0
+        irr = np.take(self._irradiance, tri * 2 + back, axis=0)  # (K, 3 corners, RGB)
         linear = np.einsum("kc,kcd->kd", weights, irr) * color
         if not valid.all():
             linear[~valid] = 0

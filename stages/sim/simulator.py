@@ -18,7 +18,7 @@ from stages.sim.episodes import Episode
 from stages.sim.kinematics import DT, Command, Pose, step
 from stages.sim.metrics import EpisodeMetrics, score_episode, t_star_turn_aware
 from stages.sim.navgrid import NavGrid
-from stages.sim.render import CameraConfig, Frame, Renderer
+from stages.sim.render import FLAT, CameraConfig, Frame, Renderer, ShadingConfig
 from stages.sim.scene import CATEGORY_ID, Scene
 
 EPISODE_LIMIT_S = 500.0
@@ -33,11 +33,11 @@ class RobotLimits:
 
 class Simulator:
     def __init__(self, scene: Scene, grid: NavGrid, camera: CameraConfig, limits: RobotLimits = RobotLimits(),
-                 threads: int = 0):
+                 threads: int = 0, shading: ShadingConfig = FLAT):
         self.scene = scene
         self.grid = grid
         self.limits = limits
-        self.renderer = Renderer(scene, camera, threads)
+        self.renderer = Renderer(scene, camera, threads, shading)
         self.episode: Episode | None = None
 
     def check(self, episode: Episode) -> list[tuple[float, float]]:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -26,7 +26,7 @@ from stages.sim.actions import Action, Primitive
 from stages.sim.episodes import Episode, read_episodes
 from stages.sim.kinematics import DT, Command
 from stages.sim.metrics import EpisodeMetrics, aggregate
-from stages.sim.render import CameraConfig
+from stages.sim.render import CameraConfig, ShadingConfig
 from stages.sim.scenes import cached_scene, navgrid_of
 from stages.sim.simulator import RobotLimits, Simulator
 
@@ -47,6 +47,11 @@ class SimParams(BaseModel):
     camera_hz: float = Field(default=10.0, gt=0, le=30)
     success_distance: float = Field(default=0.1, gt=0)
     agent: str = "unknown"  # recorded in metrics.json
+    # the renderer (stages.sim.render): flat is the original; lit bakes its lighting at setup
+    shading: Literal["flat", "lit"] = "flat"
+    exposure: float = Field(default=1.0, gt=0)  # lit: scales the baked light before tone mapping
+    blur_sigma: float = Field(default=0.6, ge=0)  # lit: camera blur, pixels
+    noise_std: float = Field(default=2.0, ge=0)  # lit: sensor noise, 8-bit levels
 
 
 class SimStage(Stage):
@@ -105,7 +110,8 @@ class SimStage(Stage):
             key = self._key(e)
             if key not in self.sims:
                 scene = dataclasses.replace(cached_scene(e.scene_id), floor_y=key[1])
-                self.sims[key] = Simulator(scene, navgrid_of(scene), self.camera, self.limits, threads=ctx.threads)
+                self.sims[key] = Simulator(scene, navgrid_of(scene), self.camera, self.limits, threads=ctx.threads,
+                                           shading=ShadingConfig(p.shading, p.exposure, p.blur_sigma, p.noise_std))
             self.sims[key].check(e)  # refuse a bad episode now, not halfway through the run
         self._next_episode()
 
