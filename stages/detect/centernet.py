@@ -36,10 +36,11 @@ from stages.detect.centernet_model import preprocess as resize_to_input
 __all__ = ["COCO_LABELS", "QUERY_THRESHOLDS", "CenterNetDetector", "Heads", "postprocess", "preprocess",
            "query_readout"]
 
-# Per-label thresholds of the query readout, chosen by `python -m bench.query_thresholds` on renders
-# of scenes the perception benchmark does not report on (the lowest threshold keeping precision
-# >= 0.6 there); a label not listed uses QUERY_DEFAULT.
-QUERY_THRESHOLDS: dict[str, float] = {}
+# Per-label thresholds of the query readout, chosen by `python -m bench.query_thresholds` on 159 lit
+# renders of scenes 201-208, which the perception benchmark does not report on (the lowest
+# threshold keeping precision >= 0.6 there); a label not listed uses QUERY_DEFAULT.
+QUERY_THRESHOLDS: dict[str, float] = {"couch": 0.19, "bed": 0.45, "toilet": 0.20, "tv": 0.22, "chair": 0.24,
+                                      "potted plant": 0.20}
 QUERY_DEFAULT = 0.15
 QUERY_PEAKS = 20  # per channel, best first, before the NMS
 STRIDE = 4  # input pixels per heatmap cell
