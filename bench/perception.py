@@ -192,8 +192,9 @@ def main(argv: list[str] | None = None) -> int:
     by = {r["name"]: r for r in results}
     rows = []
     for c in (*CATEGORIES, "mean"):
-        first = by.get(f"recall.{c}{suffix(shadings[0], 'topk')}", {})
-        row: dict = {"category": c, "objects": first.get("objects", -1)}
+        objects = sum(by[f"recall.{k}{suffix(shadings[0], 'topk')}"]["objects"] for k in CATEGORIES) \
+            if c == "mean" else by[f"recall.{c}{suffix(shadings[0], 'topk')}"]["objects"]
+        row: dict = {"category": c, "objects": objects}
         for sh in shadings:
             for readout in READOUTS:
                 tail = suffix(sh, readout)
