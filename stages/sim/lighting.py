@@ -174,30 +174,31 @@ def _room_of(pos: np.ndarray, scene: Scene) -> np.ndarray:
 
 
 def _cosine_dirs(normals: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
-    """(U, k, 3) cosine-weighted directions about each normal, stratified, randomly rotated per point."""
-    u1 = (np.arange(k) + 0.5) / k
-    u2 = np.modf(np.arange(k) * 0.618034)[0]
-    shift = rng.random((len(normals), 2)).astype(np.float32)
+    """(U, k, 3) float32 cosine-weighted directions about each normal, stratified, randomly rotated
+    per point."""
+    u1 = ((np.arange(k) + 0.5) / k).astype(np.float32)
+    u2 = np.modf(np.arange(k) * 0.618034)[0].astype(np.float32)
+    shift = rng.random((len(normals), 2), dtype=np.float32)
     a = np.modf(u1[None] + shift[:, :1])[0]
     b = np.modf(u2[None] + shift[:, 1:])[0]
-    r, phi = np.sqrt(a), 2 * np.pi * b
-    local = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(np.maximum(0, 1 - a))], axis=-1)
-    n = normals
-    helper = np.where(np.abs(n[:, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
+    r, phi = np.sqrt(a), np.float32(2 * np.pi) * b
+    local = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(np.maximum(0, 1 - a))], axis=-1)  # (U, k, 3)
+    n = normals.astype(np.float32)
+    helper = np.where(np.abs(n[:, 1:2]) < 0.9, np.float32([[0, 1, 0]]), np.float32([[1, 0, 0]]))
     t1 = np.cross(helper, n)
     t1 /= np.maximum(np.linalg.norm(t1, axis=1, keepdims=True), 1e-12)
-    t2 = np.cross(n, t1)
-    return (local[..., 0:1] * t1[:, None] + local[..., 1:2] * t2[:, None] + local[..., 2:3] * n[:, None]
-            ).astype(np.float32)
+    basis = np.stack([t1, np.cross(n, t1), n], axis=1)  # (U, 3, 3): rows t1, t2, n
+    return np.matmul(local, basis)
 
 
 def _occluded(rc: o3d.t.geometry.RaycastingScene, origins: np.ndarray, dirs: np.ndarray, tfar: float | np.ndarray,
               threads: int) -> np.ndarray:
-    rays = np.concatenate([origins, dirs], axis=-1).reshape(-1, 6).astype(np.float32)
-    if np.isscalar(tfar):
-        return rc.test_occlusions(o3d.core.Tensor(rays), tfar=float(tfar), nthreads=threads).numpy()
-    hit = rc.cast_rays(o3d.core.Tensor(rays), nthreads=threads)["t_hit"].numpy()
-    return hit < np.asarray(tfar, np.float32).reshape(-1)
+    """Any hit within `tfar` (a scalar, or one per ray: the direction is then scaled so 1 is its end)."""
+    if not np.isscalar(tfar):
+        dirs = dirs * np.asarray(tfar, np.float32).reshape(-1, 1)
+        tfar = 1.0
+    rays = np.concatenate([origins, dirs], axis=-1, dtype=np.float32).reshape(-1, 6)
+    return rc.test_occlusions(o3d.core.Tensor(rays), tfar=float(tfar), nthreads=threads).numpy()
 
 
 def bake(scene: Scene, cfg: LightingConfig = LightingConfig(), threads: int = 0) -> LitMesh:
