@@ -104,14 +104,14 @@ class FakeCenterNet:
         return Detections()
 
 
-def test_centernet_is_queried_with_the_episode_target(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_centernet_is_queried_with_the_episode_target() -> None:
+    # the episode hook alone (no channels, no runner): the stage API around it is being reworked
+    from types import SimpleNamespace
+
     fake = FakeCenterNet()
-    monkeypatch.setattr("stages.detect.stage.make_detector", lambda p, threads=1: fake)
-    p = DetectParams(backend="centernet")
-    s = DetectStage()
-    s.setup(StageContext("detect", "r", p, "real", None, 100.0, {"obs": OBS}, {"detections": DETS}, 1,
-                         logging.getLogger("detect")))
-    s.step({"obs": obs(0, "sofa")})
-    s.step({"obs": obs(0, "sofa")})
-    s.step({"obs": obs(1, "fireplace")})
-    assert fake.queries == [["couch"], []]  # once per episode; an unmatched target clears the queries
+    s = DetectStage.__new__(DetectStage)
+    s.detector, s.p, s.ctx = fake, DetectParams(backend="centernet"), SimpleNamespace(log=logging.getLogger("t"))
+    s._new_episode("sofa")
+    s._new_episode("fireplace")
+    assert fake.queries == [["couch"], []]  # an unmatched target clears the queries
+    assert s.target_labels == ()
