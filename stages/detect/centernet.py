@@ -39,7 +39,7 @@ __all__ = ["COCO_LABELS", "QUERY_THRESHOLDS", "CenterNetDetector", "Heads", "pos
 # Per-label thresholds of the query readout, chosen by `python -m bench.query_thresholds` on 159 lit
 # renders of scenes 201-208, which the perception benchmark does not report on (the lowest
 # threshold keeping precision >= 0.6 there); a label not listed uses QUERY_DEFAULT.
-QUERY_THRESHOLDS: dict[str, float] = {"couch": 0.19, "bed": 0.45, "toilet": 0.20, "tv": 0.22, "chair": 0.24,
+QUERY_THRESHOLDS: dict[str, float] = {"couch": 0.19, "bed": 0.49, "toilet": 0.22, "tv": 0.22, "chair": 0.24,
                                       "potted plant": 0.20}
 QUERY_DEFAULT = 0.15
 QUERY_PEAKS = 20  # per channel, best first, before the NMS
