@@ -95,6 +95,8 @@ class DetectStage(Stage):
             return
         match = match_labels(category, self.detector.vocabulary, threshold=self.p.match_threshold)
         self.target_labels = match.labels
+        if self.detector.name == "centernet":  # read the target's heatmap channels at their own thresholds
+            self.detector.set_queries(list(match.labels))
         if not match.matched:
             sim = match.similarity
             best = max(sim, key=sim.get) if sim else None

@@ -16,7 +16,7 @@ from stages.sim.assets.catalogue import categorise
 from stages.sim.episodes import Episode
 from stages.sim.kinematics import DT, Command, Pose, step
 from stages.sim.metrics import EpisodeMetrics, score_episode, t_star_turn_aware
-from stages.sim.render import CameraConfig, Frame, Renderer
+from stages.sim.render import FLAT, CameraConfig, Frame, Renderer, ShadingConfig
 from stages.sim.scene import CATEGORY_ID, Scene
 
 EPISODE_LIMIT_S = 500.0  # ObjectNav's budget in `real`: 500 s of sim time
@@ -25,13 +25,14 @@ DEFAULT_LIMITS = RobotLimits()
 
 class Simulator:
     def __init__(self, scene: Scene, grid: NavGrid, camera: CameraConfig, limits: RobotLimits = DEFAULT_LIMITS,
-                 threads: int = 0, success_distance: float = 0.1, time_limit_s: float = EPISODE_LIMIT_S):
+                 threads: int = 0, success_distance: float = 0.1, time_limit_s: float = EPISODE_LIMIT_S,
+                 shading: ShadingConfig = FLAT):
         self.scene = scene
         self.grid = grid
         self.limits = limits
         self.success_distance = success_distance  # HM3D-v1's 0.1 m by default
         self.time_limit_s = time_limit_s
-        self.renderer = Renderer(scene, camera, threads)
+        self.renderer = Renderer(scene, camera, threads, shading)
         self.episode: Episode | None = None
 
     def check(self, episode: Episode) -> list[tuple[float, float]]:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, Field
@@ -28,7 +29,7 @@ from stages.sim.actions import Action, Primitive
 from stages.sim.episodes import Episode, read_episodes
 from stages.sim.kinematics import DT, Command
 from stages.sim.metrics import EpisodeMetrics, aggregate
-from stages.sim.render import CameraConfig
+from stages.sim.render import CameraConfig, ShadingConfig
 from stages.sim.scenes import cached_scene, navgrid_of
 from stages.sim.simulator import Simulator
 
@@ -56,6 +57,11 @@ class SimParams(StageParams):
     cmd_timeout_s: float | None = Field(default=None, gt=0)  # `real`: a velocity command older than this
     # is not applied (the robot stops), as a base controller's watchdog does
     agent: str = "unknown"  # recorded in the results
+    # the renderer (stages.sim.render): flat is the original; lit bakes its lighting at setup
+    shading: Literal["flat", "lit"] = "flat"
+    exposure: float = Field(default=1.0, gt=0)  # lit: scales the baked light before tone mapping
+    blur_sigma: float = Field(default=0.6, ge=0)  # lit: camera blur, pixels
+    noise_std: float = Field(default=2.0, ge=0)  # lit: sensor noise, 8-bit levels
 
 
 class SimStage(Stage):
@@ -103,7 +109,8 @@ class SimStage(Stage):
                 scene = dataclasses.replace(cached_scene(e.scene_id), floor_y=key[1])
                 self.sims[key] = Simulator(scene, navgrid_of(scene, self.limits.radius), self.camera, self.limits,
                                            threads=ctx.threads, success_distance=p.success_distance,
-                                           time_limit_s=p.max_episode_s)
+                                           time_limit_s=p.max_episode_s,
+                                           shading=ShadingConfig(p.shading, p.exposure, p.blur_sigma, p.noise_std))
             self.sims[key].check(e)  # refuse a bad episode now, not halfway through the run
         self._next_episode()
 

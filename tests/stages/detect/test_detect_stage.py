@@ -12,6 +12,7 @@ from pipeline.stage import Received, received
 from shm import ArraySpec, MessageSpec
 from shm.layout import CellLayout
 from stages.common import messages as m
+from stages.detect.base import Detections
 from stages.detect.semantic import SemanticParams
 from stages.detect.stage import DetectParams, DetectStage
 from stages.sim.scene import CATEGORY_ID
@@ -94,3 +95,38 @@ def test_missing_weights_are_refused_when_the_graph_is_checked(monkeypatch: pyte
     monkeypatch.setenv("RTNAV_CACHE", str(tmp_path))
     with pytest.raises(ValueError, match="CenterNet weights missing"):
         DetectStage.check(DetectParams(backend="centernet"))
+
+
+class FakeCenterNet:
+    """Stands in for the centernet backend: records the queries the stage sets."""
+
+    name = "centernet"
+    threshold = 0.25
+
+    def __init__(self) -> None:
+        self.queries: list[list[str]] = []
+
+    @property
+    def vocabulary(self) -> tuple[str, ...]:
+        from stages.detect.centernet_model import COCO_LABELS
+
+        return COCO_LABELS
+
+    def set_queries(self, queries: list[str]) -> None:
+        self.queries.append(list(queries))
+
+    def detect(self, frame) -> Detections:
+        return Detections()
+
+
+def test_centernet_is_queried_with_the_episode_target() -> None:
+    # the episode hook alone (no channels, no runner): the stage API around it is being reworked
+    from types import SimpleNamespace
+
+    fake = FakeCenterNet()
+    s = DetectStage.__new__(DetectStage)
+    s.detector, s.p, s.ctx = fake, DetectParams(backend="centernet"), SimpleNamespace(log=logging.getLogger("t"))
+    s._new_episode("sofa")
+    s._new_episode("fireplace")
+    assert fake.queries == [["couch"], []]  # an unmatched target clears the queries
+    assert s.target_labels == ()
