@@ -37,7 +37,7 @@ channels:
     meta_max: 65536
 stages:
   sim:
-    params: {width: 320, height: 240, camera_hz: 5}
+    params: {width: 320, height: 240, camera_hz: 10, shading: lit}  # lit: baked at setup (6-9 s a scene)
   detect:
     impl: stages.detect.stage:DetectStage
     trigger: obs
@@ -45,7 +45,7 @@ stages:
     threads: 1
     reads: [obs]
     writes: [detections]
-    params: {backend: centernet}
+    params: {backend: centernet, runner: bf16-320}  # 30 ms a frame on one thread (README: runner variants)
   mapper:
     impl: stages.mapping.stage:MapperStage
     trigger: obs

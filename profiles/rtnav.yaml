@@ -29,7 +29,7 @@ stages:
     threads: 1
     reads: [obs]
     writes: [detections]
-    params: {backend: centernet}
+    params: {backend: centernet, runner: bf16-320}
     restart: {policy: on-failure, max: 3, backoff_s: 0.5}
   mapper:
     params: {min_obstacle_height: 0.15}
