@@ -20,10 +20,10 @@ import sys
 import time
 
 import numpy as np
-from stages.sim.navgrid import NavGrid
 
 from bench.stats import machine, table
 from pipeline.errors import UserError
+from stages.common.navgrid import NavGrid
 from stages.sim.assets.catalogue import load_catalogue
 from stages.sim.kinematics import Pose
 from stages.sim.lighting import baked

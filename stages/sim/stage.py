@@ -52,8 +52,9 @@ class SimParams(StageParams):
     max_depth: float = 5.0
     camera_hz: float = Field(default=10.0, gt=0, le=30)
     success_distance: float = Field(default=0.1, gt=0)
-    max_episode_s: float = Field(default=500.0, gt=0)  # `real`: the budget in sim seconds
-    max_actions: int = Field(default=500, ge=1)  # `sync`: the budget in commands applied
+    max_episode_s: float = Field(default=500.0, gt=0)  # the budget in sim seconds (`real`: the wall clock's)
+    max_actions: int = Field(default=500, ge=1)  # `sync`: the budget in discrete actions (velocity commands
+    # are one 1/30 s step each: their budget is max_episode_s of sim time, in both modes)
     cmd_timeout_s: float | None = Field(default=None, gt=0)  # `real`: a velocity command older than this
     # is not applied (the robot stops), as a base controller's watchdog does
     agent: str = "unknown"  # recorded in the results
@@ -173,8 +174,8 @@ class SimStage(Stage):
             return False  # stale: computed from an older state, or for another episode
         self.last_cmd_step = cmd.step
         self.cmd_ns = msg.write_ns
-        self.actions += 1
         if cmd.action is not None:
+            self.actions += 1  # the `sync` budget counts discrete actions; velocities run on sim time
             act = Action[cmd.action]
             self.command = Command()
             if act is Action.STOP:

@@ -54,8 +54,9 @@ def test_stop_with_a_reason_and_a_sync_budget_of_actions(episode_file: str, tmp_
     assert s.results[-1].end_reason == "stop: explored" and not s.results[-1].success
     s = sim(episode_file, tmp_path / "b", clock="sync", max_actions=3)
     s.step({"cmd": None})
-    for k in range(1, 4):
-        s.step({"cmd": cmd(k, w=0.5)})
+    s.step({"cmd": cmd(1, w=0.5)})  # a velocity command: one 1/30 s step, not an action of the budget
+    for k in range(2, 5):
+        s.step({"cmd": cmd(k, action="TURN_LEFT")})
     assert s.results[-1].end_reason == "timeout" and s.index == 1  # three actions and the episode is over
     rows = [r for t, r in s.ctx.rows if t == "episodes"]
     assert [r["key"] for r in rows] == [0] and rows[0]["end_reason"] == "timeout"
