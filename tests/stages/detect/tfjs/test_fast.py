@@ -23,14 +23,6 @@ BF16_SCORE_TOL = 0.07
 BF16_BOX_TOL = 2.0
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.fixture(scope="module")
 def fixtures() -> dict:
     try:

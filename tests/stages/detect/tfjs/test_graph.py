@@ -30,15 +30,6 @@ WH_TOL = 2.5e-3
 # ---------------------------------------------------------------- the real model vs TF.js
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """Deterministic numerics, and no oversubscription stalls when other processes hold a core."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.fixture(scope="module")
 def centernet() -> GraphModel:
     try:
