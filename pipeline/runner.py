@@ -126,7 +126,7 @@ class StageRunner:
                 msgs = list(trigger_msgs) if trigger_msgs and port == self.decl.trigger else []
                 while len(msgs) < r.depth and (m := r.read()) is not None:
                     msgs.append(m)
-                inputs[port] = [r for m in msgs if (r := self._received(port, m)) is not None]
+                inputs[port] = [got for m in msgs if (got := self._received(port, m)) is not None]
             elif self.borrow and stack is not None:
                 b = stack.enter_context(r.borrow())
                 if b is not None:

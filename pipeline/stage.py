@@ -40,8 +40,6 @@ class StageParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-NoParams = StageParams
-
 
 @dataclass
 class Out:

@@ -1,9 +1,12 @@
-"""The runner tests run on one torch thread."""
+"""The runner tests run on one torch thread, against the stored TF.js fixtures."""
 
 from __future__ import annotations
 
 import pytest
 import torch
+
+from pipeline.errors import UserError
+from stages.detect.reference_check import load_fixtures
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -13,3 +16,11 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def fixtures() -> dict:
+    try:
+        return {f.name: f for f in load_fixtures()}
+    except UserError as exc:  # the fixtures are in the repo; the model comes from the install step
+        pytest.fail(str(exc))

@@ -12,7 +12,7 @@ import torch
 from pipeline.errors import UserError
 from stages.detect.centernet import RUNNERS, CenterNetDetector
 from stages.detect.centernet_model import DETECTIONS, KEYPOINTS, WH, load_centernet
-from stages.detect.reference_check import fixture_errors, load_fixtures
+from stages.detect.reference_check import fixture_errors
 from stages.detect.tfjs import GraphModel
 
 TOL = 1e-3  # as the reference runner: boxes, scores, keypoints
@@ -21,14 +21,6 @@ WH_TOL = 2.5e-3  # as the reference runner (see test_graph: accumulation order, 
 # 0.96 px on boxes of the detections TF.js scores >= 0.25 (bench.detector_variants); bounded at 2x that.
 BF16_SCORE_TOL = 0.07
 BF16_BOX_TOL = 2.0
-
-
-@pytest.fixture(scope="module")
-def fixtures() -> dict:
-    try:
-        return {f.name: f for f in load_fixtures()}
-    except UserError as exc:
-        pytest.fail(str(exc))
 
 
 @pytest.fixture(scope="module")

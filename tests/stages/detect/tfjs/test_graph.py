@@ -16,7 +16,7 @@ import torch
 
 from pipeline.errors import UserError
 from stages.detect.centernet_model import COCO_LABELS, DETECTIONS, centernet_raw, load_centernet
-from stages.detect.reference_check import FIXTURES, INDOOR_LABELS, fixture_errors, load_fixtures
+from stages.detect.reference_check import FIXTURES, INDOOR_LABELS, fixture_errors
 from stages.detect.tfjs import GraphModel, resize_bilinear, same_pads, strided_slice, top_k
 
 TOL = 1e-3
@@ -35,14 +35,6 @@ def centernet() -> GraphModel:
     try:
         return load_centernet()
     except UserError as exc:  # the install step did not run: say so instead of failing obscurely
-        pytest.fail(str(exc))
-
-
-@pytest.fixture(scope="module")
-def fixtures() -> dict:
-    try:
-        return {f.name: f for f in load_fixtures()}
-    except UserError as exc:
         pytest.fail(str(exc))
 
 
