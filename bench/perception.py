@@ -84,7 +84,7 @@ def score_readouts(det: CenterNetDetector, samples: list, labels: dict[str, str]
         topk = as_categories(det.topk(heads), labels)
         for c in CATEGORIES:
             score(topk, s.truth, c, out["topk"][c])
-            query = as_categories(query_readout(heads, query_thresholds(coco_of.get(c, []))), labels)
+            query = as_categories(query_readout(heads, query_thresholds(coco_of.get(c, []), det.runner)), labels)
             score(query, s.truth, c, out["query"][c])
     return out
 
@@ -156,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
                 sc = by_readout[readout][c]
                 coco = [lab for lab, cat in labels.items() if cat == c]
                 thr = det.threshold if readout == "topk" else {
-                    COCO_LABELS[k]: v for k, v in query_thresholds(coco).items()}
+                    COCO_LABELS[k]: v for k, v in query_thresholds(coco, det.runner).items()}
                 common = {"category": c, "shading": sh, "readout": readout, "threshold": thr, "objects": sc.truths}
                 r = {"name": f"recall.{c}{tail}", "value": sc.recall, **common}
                 p = {"name": f"precision.{c}{tail}", "value": sc.precision, "detections": sc.true_pos + sc.false_pos,

@@ -21,7 +21,7 @@ from bench.perception_set import CategoryScore, render_set, score
 from bench.stats import machine, table
 from pipeline.errors import UserError
 from stages.detect.base import FrameInput
-from stages.detect.centernet import COCO_LABELS, CenterNetDetector, query_readout
+from stages.detect.centernet import COCO_LABELS, RUNNERS, CenterNetDetector, query_readout
 from stages.sim.assets.catalogue import load_catalogue
 
 TUNING_SEEDS = (201, 202, 203, 204, 205, 206, 207, 208)
@@ -57,13 +57,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--shading", choices=("flat", "lit"), default="lit")
     ap.add_argument("--precision", type=float, default=0.6)
     ap.add_argument("--seeds", type=int, nargs="*", default=list(TUNING_SEEDS))
+    ap.add_argument("--runner", choices=tuple(RUNNERS), default="reference",
+                    help="the CenterNet runner the thresholds are for (the graphs use bf16-320)")
     args = ap.parse_args(argv)
     if set(args.seeds) & set(range(101, 109)):
         print("bench.query_thresholds: scenes 101-108 are the perception benchmark's, not for tuning", file=sys.stderr)
         return 2
     try:
         catalogue = load_catalogue()
-        det = CenterNetDetector()
+        det = CenterNetDetector(runner=args.runner)
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -86,8 +88,8 @@ def main(argv: list[str] | None = None) -> int:
           f"lowest threshold with precision >= {args.precision}")
     print(table(results, [("name", "case", ""), ("value", "threshold", ".2f"), ("objects", "objects", "d"),
                           ("recall", "recall", ".2f"), ("precision", "precision", ".2f")]))
-    print("QUERY_THRESHOLDS = {" + ", ".join(f'"{lab}": {r["value"]:.2f}' for r in results for lab in r["labels"])
-          + "}")
+    pairs = ", ".join(f'"{lab}": {r["value"]:.2f}' for r in results for lab in r["labels"])
+    print(f'QUERY_THRESHOLDS["{args.runner}"] = {{{pairs}}}')
     return 0
 
 

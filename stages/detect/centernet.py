@@ -43,11 +43,14 @@ RUNNERS: dict[str, tuple[str, int]] = {
     "fast-384": ("fast", 384), "bf16-384": ("bf16", 384), "bf16-320": ("bf16", 320),
 }
 
-# Per-label thresholds of the query readout, chosen by `python -m bench.query_thresholds` on 159 lit
-# renders of scenes 201-208, which the perception benchmark does not report on (the lowest
-# threshold keeping precision >= 0.6 there); a label not listed uses QUERY_DEFAULT.
-QUERY_THRESHOLDS: dict[str, float] = {"couch": 0.19, "bed": 0.49, "toilet": 0.22, "tv": 0.22, "chair": 0.24,
-                                      "potted plant": 0.20}
+# Per-label thresholds of the query readout, per runner (the heatmap's values move with the input
+# size), chosen by `python -m bench.query_thresholds --runner R` on 159 lit renders of scenes 201-208,
+# which the perception benchmark does not report on (the lowest threshold keeping precision >= 0.6
+# there); a runner not listed uses the reference's, a label not listed QUERY_DEFAULT.
+QUERY_THRESHOLDS: dict[str, dict[str, float]] = {
+    "reference": {"couch": 0.19, "bed": 0.49, "toilet": 0.22, "tv": 0.22, "chair": 0.24, "potted plant": 0.20},
+    "bf16-320": {"couch": 0.16, "bed": 0.41, "toilet": 0.26, "tv": 0.14, "chair": 0.29, "potted plant": 0.18},
+}
 QUERY_DEFAULT = 0.15
 QUERY_PEAKS = 20  # per channel, best first, before the NMS
 STRIDE = 4  # input pixels per heatmap cell
@@ -153,9 +156,10 @@ def merge_readouts(topk: Detections, query: Detections, queried: set[str]) -> De
     return both.select(np.argsort(-both.scores, kind="stable"))
 
 
-def query_thresholds(labels: list[str] | tuple[str, ...]) -> dict[int, float]:
+def query_thresholds(labels: list[str] | tuple[str, ...], runner: str = "reference") -> dict[int, float]:
     """COCO channel -> readout threshold for the labels that are COCO labels (others are ignored)."""
-    return {COCO_LABELS.index(lab): QUERY_THRESHOLDS.get(lab, QUERY_DEFAULT) for lab in labels if lab in COCO_LABELS}
+    own = QUERY_THRESHOLDS.get(runner, QUERY_THRESHOLDS["reference"])
+    return {COCO_LABELS.index(lab): own.get(lab, QUERY_DEFAULT) for lab in labels if lab in COCO_LABELS}
 
 
 class CenterNetDetector:
@@ -185,7 +189,7 @@ class CenterNetDetector:
     def set_queries(self, queries: list[str]) -> None:
         """Read these COCO labels (matched by the caller, stages.detect.vocab) from the heatmap at
         their own thresholds, beside the top-k of the rest; unknown names are ignored, [] clears."""
-        self.queries = query_thresholds(queries)
+        self.queries = query_thresholds(queries, self.runner)
 
     def heads(self, frame: FrameInput) -> Heads:
         """The graph's top-k rows, heatmap and `wh` for one frame (one run of the graph)."""

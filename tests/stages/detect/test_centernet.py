@@ -10,6 +10,7 @@ from pipeline.errors import UserError
 from stages.detect.base import Detections, FrameInput, box_iou
 from stages.detect.centernet import (
     COCO_LABELS,
+    QUERY_THRESHOLDS,
     CenterNetDetector,
     Heads,
     merge_readouts,
@@ -103,6 +104,14 @@ def test_query_readout_on_a_hand_made_heatmap() -> None:
     low = query_readout(heads, {COCO_LABELS.index("couch"): 0.04})
     assert len(low) == 2 and low.scores[0] == pytest.approx(0.2)
     assert len(query_readout(heads, {COCO_LABELS.index("couch"): 0.3})) == 0
+
+
+def test_query_thresholds_follow_the_runner() -> None:
+    couch = COCO_LABELS.index("couch")
+    assert query_thresholds(["couch"], "bf16-320")[couch] == QUERY_THRESHOLDS["bf16-320"]["couch"]
+    # a runner not tuned for takes the reference's
+    assert query_thresholds(["couch"], "fast")[couch] == QUERY_THRESHOLDS["reference"]["couch"]
+    assert query_thresholds(["couch"], "bf16-320") != query_thresholds(["couch"])
 
 
 def test_query_detections_replace_the_top_k_ones_of_their_label() -> None:
