@@ -44,6 +44,7 @@ class SimParams(StageParams):
     episodes: str = ""  # the episode file (`run --episodes FILE` sets it)
     limit: int | None = Field(default=None, ge=1)  # at most this many episodes (`run --limit N`)
     first: int = Field(default=0, ge=0)  # skip the episodes before this one (0-based, in file order)
+    stride: int = Field(default=1, ge=1)  # then every stride-th episode (a spread over a split's scenes)
     width: int = Field(default=640, ge=8)
     height: int = Field(default=480, ge=8)
     hfov_deg: float = Field(default=79.0, gt=0, lt=180)
@@ -81,7 +82,7 @@ class SimStage(Stage):
         if not p.episodes:
             raise UserError(f"stage {ctx.name}: no episodes (give `run --episodes FILE` or "
                             f"--set stages.{ctx.name}.params.episodes=FILE)")
-        self.episodes: list[Episode] = read_episodes(p.episodes)[p.first:]
+        self.episodes: list[Episode] = read_episodes(p.episodes)[p.first::p.stride]
         if p.limit:
             self.episodes = self.episodes[: p.limit]
         if not self.episodes:

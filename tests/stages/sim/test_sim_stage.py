@@ -68,3 +68,12 @@ def test_a_real_episode_times_out_on_its_budget(episode_file: str, tmp_path: Pat
     time.sleep(0.15)  # the world's clock runs while nobody commands: 0.15 s > the 0.1 s budget
     s.step({"cmd": None})
     assert s.results[-1].end_reason == "timeout"
+
+
+def test_first_and_stride_pick_a_spread_of_episodes(tmp_path_factory: pytest.TempPathFactory, tmp_path: Path) -> None:
+    out = tmp_path_factory.mktemp("spread")
+    path = str(write_split(out, "val", generate(seed=9, scenes=2, per_scene=3), list(TARGETS)))
+    every = [e.episode_id for e in sim(path, tmp_path).episodes]
+    assert len(every) == 6
+    assert [e.episode_id for e in sim(path, tmp_path, first=1, stride=3).episodes] == every[1::3]
+    assert [e.episode_id for e in sim(path, tmp_path, stride=2, limit=2).episodes] == every[0:4:2]
