@@ -14,7 +14,8 @@ decide. The phases of an episode:
   within 3 m;
 - approach: the accepted target's goal point; stop within `stop_radius_m` of it, or when stalled
   near it;
-- watchdogs: no progress (< 0.15 m in 20 s) bans the frontier; no frontier for 5 s spins again
+- watchdogs: no progress (< 0.15 m in 20 s) and oscillation (`oscillation.py`: 6 of the last 8
+  turns are left/right flips, for 5 s, going nowhere) ban the frontier; no frontier for 5 s spins again
   and lifts the bans (the paper clears the explored area), and a second time with none means the
   reachable space is explored: stop (end reason `explored`).
 
@@ -29,6 +30,7 @@ from typing import Any
 
 from stages.common import messages as m
 from stages.common.robot import heading_to, wrap
+from stages.planning.oscillation import OscillationWatchdog
 
 Point = tuple[float, float]
 
@@ -124,6 +126,7 @@ class RtnavPolicy:
         self.near_since: float | None = None
         self.stopped = False
         self.nav_seen: tuple[int, str] | None = None
+        self.oscillation = OscillationWatchdog()
 
     def _record(self, out: list[dict[str, Any]], view: View, kind: str, reason: str, **inputs: Any) -> None:
         out.append({"t": round(view.now_s, 3), "index": view.index, "phase": self.phase, "kind": kind,
@@ -195,7 +198,7 @@ class RtnavPolicy:
             return
         self.failures.append(f)
         near = sum(_dist(f, g) <= self.cfg.ban_radius_m for g in self.failures)
-        if near >= self.cfg.ban_after or why == "no progress":
+        if near >= self.cfg.ban_after or why in ("no progress", "oscillation"):
             self.banned.append(f)
             self._record(records, view, "ban", why, frontier=list(f), failures=near)
         else:
@@ -217,6 +220,8 @@ class RtnavPolicy:
             elif not any(_dist(self.frontier, f) <= cfg.keep_frontier_m for f in usable):
                 self._record(records, view, "gone", "frontier no longer on the map", frontier=list(self.frontier))
                 self.frontier = None
+        if self.oscillation.update(view.now_s, *view.pose) and self.frontier is not None:
+            self._fail_frontier(view, records, "oscillation")
         t0, p0 = self.progress_anchor
         if _dist(pos, p0) >= cfg.progress_m:
             self.progress_anchor = (view.now_s, pos)

@@ -155,3 +155,17 @@ def test_no_progress_bans_the_frontier_and_no_frontier_ends_explored() -> None:
         d = p.tick(view(t + k * 0.5, pose=(4.0, 0.0, math.radians(30) * k)))
     assert d.goal.kind == "stop" and d.goal.reason == "explored"
     assert p.spins == 2
+
+
+def test_turning_left_and_right_on_the_spot_bans_the_frontier() -> None:
+    p = RtnavPolicy()
+    t = spun(p)
+    d = p.tick(view(t, frontiers=[(0.0, -3.0), (4.0, 0.0)]))
+    first = (d.goal.x, d.goal.z)
+    for k in range(1, 80):  # 0.1 s ticks, yaw swinging 10 deg left and right every 0.5 s, in place
+        yaw = math.radians(10) * (1 if (k // 5) % 2 else -1) * ((k % 5) / 5)
+        d = p.tick(view(t + 0.1 * k, (0.0, 0.0, yaw), frontiers=[(0.0, -3.0), (4.0, 0.0)]))
+        if p.banned:
+            break
+    assert any(math.dist(b, first) < 0.1 for b in p.banned) and (d.goal.x, d.goal.z) != first
+    assert 5.0 <= 0.1 * k <= 8.0  # after the 5 s hold, not at the first flips
