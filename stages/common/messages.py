@@ -54,6 +54,7 @@ class StateMeta(EpisodeTag):
     done: bool
     cmd_step: int  # the step id of the command last applied
     collided: bool
+    acting: bool = False  # a discrete action is being carried out (the next one would cut it short)
     limits: LimitsMeta
 
 

@@ -61,6 +61,16 @@ def _along(path: np.ndarray, i: int, start: np.ndarray, dist: float) -> np.ndarr
     return path[-1]
 
 
+def along_path(path: np.ndarray, p: np.ndarray, dist: float) -> tuple[np.ndarray, float]:
+    """(the point `dist` metres along the polyline from its point closest to p, the length left
+    from that closest point to the end)."""
+    if len(path) < 2:
+        path = np.vstack([p, path[-1] if len(path) else p])
+    i, _, q = _closest(path, p)
+    remaining = float(np.hypot(*(path[i + 1] - q))) + float(np.hypot(*np.diff(path[i + 1:], axis=0).T).sum())
+    return _along(path, i, q, dist), remaining
+
+
 def track(pose: Pose, path: list[Point], cfg: FollowerConfig = FollowerConfig(), bumped: bool = False) -> Tracking:
     """The command that follows `path` (world x, z points) from `pose`.
 

@@ -5,11 +5,18 @@ newest map (again when the goal moves, when the path runs into newly seen obstac
 every `replan_s` as the map grows) and tracked by the path follower; `spin` turns in place; `stop`
 sends the STOP action with the planner's reason; `idle` holds still. It reports what it is doing on
 `nav_status`, which the planner reads to choose its next goal.
+
+`mode: discrete` drives the same goals with discrete actions instead (`discrete.py`: MoveForward,
+TurnLeft, TurnRight), as the synchronous baselines do: one action per state, sent only once the
+sim has applied the previous one and finished it (`cmd_step`, `acting` on the state); with nothing
+to do it sends nothing, and the `sync` world waits. In `sync` run it on a timer (`rate_hz`), not
+triggered by the state, so that a new goal is taken up without a new state.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
 from pydantic import Field
@@ -17,6 +24,7 @@ from pydantic import Field
 from pipeline.stage import Inputs, Out, Outputs, Received, Stage, StageContext, StageParams
 from stages.common import messages as m
 from stages.common.robot import Command, Pose
+from stages.nav.discrete import DiscreteConfig, next_action
 from stages.nav.follower import FollowerConfig, track
 from stages.nav.pathing import MapFrame, plan_path
 
@@ -31,6 +39,7 @@ class NavParams(StageParams):
     clearance_m: float = Field(default=0.1, ge=0)  # room kept beyond the map's own dilation by the radius
     recover_s: float = Field(default=0.4, ge=0)  # after a collision, turn towards the path for this long
     goal_moved_m: float = Field(default=0.25, gt=0)  # a goal moved further than this is a new plan
+    mode: Literal["velocity", "discrete"] = "velocity"  # (v, w, pitch rate) at the state's rate, or actions
 
 
 class NavStage(Stage):
@@ -49,6 +58,7 @@ class NavStage(Stage):
         self.recover_until = -math.inf
         self.bumps: list[tuple[float, float]] = []  # where the robot ran into what the map did not show
         self.episode: int | None = None
+        self.sent_step = -1  # discrete: the state step of the last action sent
 
     def _config(self, limits: m.LimitsMeta) -> FollowerConfig:
         p = self.p
@@ -83,7 +93,10 @@ class NavStage(Stage):
         x, z, yaw, pitch = (float(v) for v in state.arrays["pose"])
         pose = Pose(x, z, yaw, pitch)
         if s.index != self.episode:
-            self.episode, self.bumps, self.path, self.plan_for = s.index, [], None, None
+            self.episode, self.bumps, self.path, self.plan_for, self.sent_step = s.index, [], None, None, -1
+        discrete = self.p.mode == "discrete"
+        if discrete and (s.acting or s.cmd_step < self.sent_step or s.step <= self.sent_step):
+            return None  # the last action is not applied and done yet, or this state was answered
         now_s = state.write_ns / 1e9
         if s.collided:  # the map missed an obstacle: remember it just ahead, and plan around it
             ahead = s.limits.radius + 0.1
@@ -115,14 +128,26 @@ class NavStage(Stage):
             elif self.path is None:
                 status = "unreachable"
             else:
-                t = track(pose, self.path, self._config(s.limits), bumped=now_s < self.recover_until)
                 at_goal = math.hypot(goal.x - x, goal.z - z) <= goal.tolerance_m
-                if t.arrived or at_goal:
-                    status = "arrived"
+                if discrete:
+                    action, remaining = next_action(pose, self.path, DiscreteConfig())
+                    status = "arrived" if action is None or at_goal else "following"
+                    action = None if at_goal else action
                 else:
-                    cmd, status, remaining = t.command, "following", t.remaining_m
+                    t = track(pose, self.path, self._config(s.limits), bumped=now_s < self.recover_until)
+                    if t.arrived or at_goal:
+                        status = "arrived"
+                    else:
+                        cmd, status, remaining = t.command, "following", t.remaining_m
         tag = {"index": s.index, "episode": s.episode}
-        out_cmd = m.CmdMeta(step=s.step, index=s.index, action=action, reason=reason)
-        return {"cmd": Out({"cmd": np.array([cmd.v, cmd.w, cmd.pitch_rate])}, out_cmd),
-                "nav_status": Out({}, m.NavStatusMeta(**tag, goal_id=goal.id if goal else -1, state=status,
-                                                      remaining_m=round(remaining, 3), replans=self.replans))}
+        out: Outputs = {"nav_status": Out({}, m.NavStatusMeta(**tag, goal_id=goal.id if goal else -1, state=status,
+                                                              remaining_m=round(remaining, 3), replans=self.replans))}
+        if discrete and action is None and status in ("spinning", "recovering"):
+            action = "TURN_LEFT"
+        if discrete and action is None:
+            return out  # nothing to do: no action (the `sync` world waits for one)
+        if discrete:
+            self.sent_step = s.step
+        out["cmd"] = Out({"cmd": np.array([cmd.v, cmd.w, cmd.pitch_rate])},
+                         m.CmdMeta(step=s.step, index=s.index, action=action, reason=reason))
+        return out

@@ -264,7 +264,8 @@ class SimStage(Stage):
         s, e = self.sim, self.sim.episode
         state = m.StateMeta(step=self.step_id, index=self.index, episode=e.episode_id, scene=e.scene_id,
                             category=e.object_category, sim_time=round(s.sim_time, 4), done=s.done,
-                            cmd_step=self.last_cmd_step, collided=self.collided, limits=self.limits_meta)
+                            cmd_step=self.last_cmd_step, collided=self.collided, acting=self.primitive is not None,
+                            limits=self.limits_meta)
         pose = np.array([s.pose.x, s.pose.z, s.pose.yaw, s.pose.pitch])
         out: Outputs = {}
         if self.publish_path and self.path_points:  # first: a reader woken by the state must find this

@@ -12,9 +12,11 @@ S = 200
 LIMITS = m.LimitsMeta(v_max=0.25, w_max=0.52, radius=0.18)
 
 
-def state(step: int, pose=(0.0, 0.0, 0.0, 0.0), collided: bool = False):
+def state(step: int, pose=(0.0, 0.0, 0.0, 0.0), collided: bool = False, cmd_step: int | None = None,
+          acting: bool = False):
     meta = m.StateMeta(index=0, episode="e", step=step, scene="s", category="couch", sim_time=step / 30, done=False,
-                       cmd_step=step - 1, collided=collided, limits=LIMITS)
+                       cmd_step=step - 1 if cmd_step is None else cmd_step, collided=collided, acting=acting,
+                       limits=LIMITS)
     return received({"pose": np.array(pose, np.float64)}, meta, seq=step)
 
 
@@ -58,3 +60,23 @@ def test_a_collision_is_remembered_and_planned_around() -> None:
     assert nav.bumps and out["cmd"].arrays["cmd"][0] == 0.0  # turning away, not pushing on
     near_bump = [p for p in nav.path if -0.5 < p[1] < -0.1]  # the bump: 0.28 m ahead, blocked 0.18 m round
     assert near_bump and all(abs(p[0]) > 0.18 for p in near_bump), nav.path
+
+
+def test_discrete_mode_sends_one_action_per_finished_one() -> None:
+    nav = NavStage.for_test({"mode": "discrete"}, dims={"S": S})
+    free = np.ones((S, S), bool)
+    out = nav.step({"state": state(1, cmd_step=-1), "map": grid(free), "goal": goal("point", 1, 0.0, -3.0)})
+    assert out["cmd"].meta.action == "MOVE_FORWARD" and out["nav_status"].meta.state == "following"
+    # the sim has not taken it yet, then is carrying it out: nothing new, or it would cut it short
+    assert nav.step({"state": state(2, cmd_step=0), "map": grid(free), "goal": goal("point", 1, 0.0, -3.0)}) is None
+    assert nav.step({"state": state(3, cmd_step=1, acting=True), "map": grid(free),
+                     "goal": goal("point", 1, 0.0, -3.0)}) is None
+    out = nav.step({"state": state(9, cmd_step=1), "map": grid(free), "goal": goal("point", 1, -3.0, 0.0)})
+    assert out["cmd"].meta.action == "TURN_LEFT" and out["cmd"].meta.step == 9  # the goal moved to the left
+    assert nav.step({"state": state(9, cmd_step=1), "map": grid(free), "goal": goal("spin", 2)}) is None  # answered
+    out = nav.step({"state": state(10, cmd_step=9), "map": grid(free), "goal": goal("spin", 2)})
+    assert out["cmd"].meta.action == "TURN_LEFT" and out["nav_status"].meta.state == "spinning"
+    out = nav.step({"state": state(11, cmd_step=10), "map": grid(free), "goal": goal("idle", 3)})
+    assert "cmd" not in out and out["nav_status"].meta.state == "idle"  # nothing to do: the sync world waits
+    out = nav.step({"state": state(11, cmd_step=10), "map": grid(free), "goal": goal("stop", 4, reason="explored")})
+    assert out["cmd"].meta.action == "STOP" and out["cmd"].meta.reason == "explored"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import pytest
 
 from pipeline.stage import received
 from stages.common import messages as m
+from stages.common.robot import wrap
 from stages.sim.episodes import write_split
 from stages.sim.generate import TARGETS, generate
 from stages.sim.stage import SimStage
@@ -77,3 +79,16 @@ def test_first_and_stride_pick_a_spread_of_episodes(tmp_path_factory: pytest.Tem
     assert len(every) == 6
     assert [e.episode_id for e in sim(path, tmp_path, first=1, stride=3).episodes] == every[1::3]
     assert [e.episode_id for e in sim(path, tmp_path, stride=2, limit=2).episodes] == every[0:4:2]
+
+
+def test_the_state_says_while_a_discrete_action_is_carried_out(episode_file: str, tmp_path: Path) -> None:
+    s = sim(episode_file, tmp_path)
+    s.step({"cmd": None})
+    yaw = s.sim.pose.yaw
+    out = s.step({"cmd": cmd(1, action="TURN_LEFT")})
+    assert out["state"].meta.acting and out["state"].meta.cmd_step == 1
+    for _ in range(40):  # 30 deg at 30 deg/s: a second of ticks
+        time.sleep(1 / 30)
+        out = s.step({"cmd": None}) or out
+    assert not out["state"].meta.acting and out["state"].meta.cmd_step == 1
+    assert math.degrees(wrap(s.sim.pose.yaw - yaw)) == pytest.approx(30.0, abs=0.1)
