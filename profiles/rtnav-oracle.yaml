@@ -14,4 +14,5 @@ stages:
   vlm:
     params: {backend: oracle}
   planner:
-    params: {accept_p_yes: 0.9, reject_p_yes: 0.5}  # the paper's, for a confident VLM
+    # the paper's thresholds, for a confident VLM; the synonyms step against the semantic detector's labels
+    params: {accept_p_yes: 0.9, reject_p_yes: 0.5, synonyms: true, vocabulary: categories}

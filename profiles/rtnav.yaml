@@ -15,6 +15,7 @@ channels:
   vlm_requests: {kind: ring, depth: 32, meta_max: 4096}
   vlm_answers: {kind: ring, depth: 32, meta_max: 2048}
   truth: {kind: slot, meta_max: 2048}  # privileged: only the `oracle` VLM stand-in reads it
+  queries: {kind: slot, meta_max: 512}  # the planner's confirmed synonyms, to the detector
 stages:
   oracle: null
   detect: null
@@ -27,7 +28,7 @@ stages:
     trigger: obs
     budget_ms: 200
     threads: 1
-    reads: [obs]
+    reads: [obs, queries]
     writes: [detections]
     params: {backend: centernet, runner: bf16-320}
     restart: {policy: on-failure, max: 3, backoff_s: 0.5}
@@ -39,11 +40,14 @@ stages:
     rate_hz: 10
     budget_ms: 50
     reads: [state, frontiers, objects, nav_status, vlm_answers]
-    writes: [goal, vlm_requests]
+    writes: [goal, vlm_requests, queries]
+    # The synonyms step is off with Gemma 3 270M: measured on the six categories, it proposes
+    # "mattress" for bed, then confirms "remote" as a tv (p_yes 0.59) and answers toilet with a list
+    # that never closes (README: the agent). On with the oracle stand-in (rtnav-oracle.yaml).
     # Gemma 3 270M (a base model, few-shot) separates true from false candidates by ~0.1 of p_yes
     # (probe: true 0.60-0.71, false 0.47-0.59): the paper's 0.90 would accept nothing. These are the
     # probe's, pending calibration on `val` (README: calibrating the acceptance threshold).
-    params: {accept_p_yes: 0.62, reject_p_yes: 0.56}
+    params: {accept_p_yes: 0.62, reject_p_yes: 0.56, synonyms: false, vocabulary: coco}
     restart: {policy: on-failure, max: 3, backoff_s: 0.5}
   nav:
     impl: stages.nav.stage:NavStage

@@ -166,6 +166,13 @@ class VlmAnswerMeta(Meta):
     error: VlmError | None = None  # set: the fields above are the defined fallback, not an answer
 
 
+class QueriesMeta(EpisodeTag):
+    """Detector labels confirmed as names of the episode's target (the planner's synonyms step):
+    the detector reads them as the target too, beside its own match of the name."""
+
+    labels: list[str] = []
+
+
 class TruthMeta(EpisodeTag):
     """Privileged: where the episode's goal objects really are (for the `oracle` VLM stand-in only)."""
 
@@ -196,3 +203,4 @@ NAV_STATUS = Port(meta=NavStatusMeta)
 VLM_REQUESTS = Port(meta=VlmRequestMeta, kind="ring")
 VLM_ANSWERS = Port(meta=VlmAnswerMeta, kind="ring")
 TRUTH = Port(meta=TruthMeta)
+QUERIES = Port(meta=QueriesMeta)

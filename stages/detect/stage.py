@@ -4,6 +4,7 @@ Each message carries the frame's depth and pose beside the boxes, so a consumer 
 back-project the masks of exactly the frame that was detected on, however late it arrives. The
 target of the episode (obs meta `category`) is matched to the backend's labels once per episode; a
 target no label matches is logged and flagged (`target_labels` empty) rather than silently missed.
+Labels the planner confirmed as synonyms of the target (optional `queries` port) join them.
 """
 
 from __future__ import annotations
@@ -55,13 +56,13 @@ def make_detector(p: DetectParams, threads: int = 1) -> Detector:
 class DetectStage(Stage):
     Params = DetectParams
 
-    reads = {"obs": m.OBS}
+    reads = {"obs": m.OBS, "queries": m.QUERIES.optional()}
     writes = {"detections": m.DETECTIONS}
 
     @classmethod
     def ports(cls, params: BaseModel) -> tuple[dict[str, Port], dict[str, Port]]:
         if params.backend == "semantic":  # the stand-in reads the answer key
-            return {"obs": m.OBS.requiring("masks")}, cls.writes
+            return {**cls.reads, "obs": m.OBS.requiring("masks")}, cls.writes
         return cls.reads, cls.writes
 
     @classmethod
@@ -86,15 +87,19 @@ class DetectStage(Stage):
             self.detector.detect(FrameInput(np.zeros((ctx.dims["H"], ctx.dims["W"], 3), np.uint8)))
         self.episode: int | None = None
         self.target_labels: tuple[str, ...] = ()
+        self.own_labels: tuple[str, ...] = ()  # the episode's match of the name, before any synonyms
+        self.category = ""
+        self.applied: tuple[str, ...] = ()  # the synonyms last received
         self.stamps: list[int] = []  # write times of the frames detected on, this episode
 
     def _new_episode(self, category: str) -> None:
+        self.category, self.applied = category, ()
         if self.detector.name == "owlv2":
             self.detector.set_queries(phrases(category))
-            self.target_labels = self.detector.vocabulary
+            self.target_labels = self.own_labels = self.detector.vocabulary
             return
         match = match_labels(category, self.detector.vocabulary, threshold=self.p.match_threshold)
-        self.target_labels = match.labels
+        self.target_labels = self.own_labels = match.labels
         if self.detector.name == "centernet":  # read the target's heatmap channels at their own thresholds
             self.detector.set_queries(list(match.labels))
         if not match.matched:
@@ -112,6 +117,9 @@ class DetectStage(Stage):
             self._report()
             self.episode = meta.index
             self._new_episode(meta.category)
+        q = inputs.get("queries")
+        if q is not None and q.meta.index == meta.index:
+            self._add_synonyms(q.meta.labels)
         self.stamps.append(obs.write_ns)
         a = obs.arrays
         frame = FrameInput(np.asarray(a["rgb"]), np.asarray(a["depth"]), a.get("instance"), a.get("category"))
@@ -121,6 +129,21 @@ class DetectStage(Stage):
         out = m.DetectionsMeta(n=len(det), labels=list(det.labels), index=meta.index, episode=meta.episode,
                                category=meta.category, target_labels=list(self.target_labels), camera=meta.camera)
         return {"detections": Out(arrays, out)}
+
+    def _add_synonyms(self, labels: list[str]) -> None:
+        """The planner's confirmed synonyms join the target's labels (and the query readout)."""
+        if tuple(labels) == self.applied:
+            return
+        self.applied = tuple(labels)
+        known = set(self.detector.vocabulary) if self.detector.name != "owlv2" else None
+        extra = tuple(lab for lab in labels if (known is None or lab in known) and lab not in self.own_labels)
+        self.target_labels = self.own_labels + extra
+        if self.detector.name == "owlv2":
+            self.detector.set_queries(list(dict.fromkeys([*phrases(self.category), *extra])))
+            self.target_labels = self.detector.vocabulary
+        elif self.detector.name == "centernet":
+            self.detector.set_queries(list(self.target_labels))
+        self.ctx.log.info("target %r: synonyms %s join its labels", self.category, list(extra))
 
     def pack(self, det: Detections, frame: FrameInput, pose: np.ndarray,
              camera: m.CameraMeta) -> dict[str, np.ndarray]:

@@ -4,6 +4,10 @@ One `tick(view)` per decision-loop step (~20 Hz): it never waits for the VLM. Sl
 out as requests and their answers fold in whenever they arrive; meanwhile the fast fallbacks
 decide. The phases of an episode:
 
+- synonyms (beside the spin, when the planner has a `ranker`): the VLM proposes up to two aliases
+  of the target, the ranker (MiniLM, `synonyms.py`) picks the detector's labels nearest to them, the
+  VLM confirms which of those name the target, and the confirmed labels go to the detector as
+  extra queries (`Decision.queries`);
 - spin: turn in place once around (12 x 30 deg) to see the room;
 - explore: follow a frontier; a new one is chosen only when a replan is needed (reached, gone,
   unreachable), by the fallback score (distance - 1.5 x heading alignment) at once and by the VLM
@@ -25,6 +29,7 @@ Every decision is returned as a record (time, kind, reason, inputs) for `decisio
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -56,6 +61,7 @@ class PolicyConfig:
     verify_deadline_s: float = 8.0
     choose_deadline_s: float = 4.0
     max_choices: int = 8
+    synonyms_deadline_s: float = 10.0
 
 
 @dataclass
@@ -90,6 +96,11 @@ class Decision:
     goal: m.GoalMeta
     requests: list[Request]
     records: list[dict[str, Any]]
+    queries: list[str] | None = None  # set: the detector labels confirmed as the target's synonyms
+
+
+# aliases -> the detector labels nearest to them (best first), for the VLM to confirm
+Ranker = Callable[[list[str]], list[str]]
 
 
 def _dist(a: Point, b: Point) -> float:
@@ -97,7 +108,9 @@ def _dist(a: Point, b: Point) -> float:
 
 
 class RtnavPolicy:
-    def __init__(self, cfg: PolicyConfig | None = None):
+    def __init__(self, cfg: PolicyConfig | None = None, ranker: Ranker | None = None):
+        self.ranker = ranker
+        self.queries_out: list[str] | None = None
         self.cfg = cfg or PolicyConfig()
         self.index: int | None = None
         self.pending: dict[int, Request] = {}  # request id -> what it asked
@@ -146,13 +159,17 @@ class RtnavPolicy:
         if view.index != self.index:
             self._reset(view)
             self._record(records, view, "episode", "new episode: spin", category=view.category)
+            if self.ranker is not None:
+                self._ask(requests, "synonyms", [], [], view.now_s + self.cfg.synonyms_deadline_s)
+                self._record(records, view, "synonyms", "ask the VLM for aliases of the target")
         if self.stopped:
             return Decision(self.goal, requests, records)
         if view.nav is not None and (view.nav.goal_id, view.nav.state) != self.nav_seen:
             self.nav_seen = (view.nav.goal_id, view.nav.state)
             self._record(records, view, "nav", view.nav.state, goal=view.nav.goal_id, pose=[round(v, 2) for v in
                                                                                            view.pose])
-        self._fold_answers(view, records)
+        self.queries_out = None
+        self._fold_answers(view, requests, records)
         self._verify_candidates(view, requests, records)
         if self.phase == "spin":
             self._spin(view, records)
@@ -164,7 +181,7 @@ class RtnavPolicy:
             self._approach(view, requests, records)
         elif self.phase == "explore":
             self._explore(view, requests, records)
-        return Decision(self.goal, requests, records)
+        return Decision(self.goal, requests, records, self.queries_out)
 
     def _spin(self, view: View, records: list[dict[str, Any]]) -> None:
         yaw = view.pose[2]
@@ -301,16 +318,34 @@ class RtnavPolicy:
         return self.verdicts.setdefault(oid, {"rejections": 0, "accepted_at_m": None, "asked_views": 0,
                                               "asked_m": math.inf, "retry_at": -math.inf})
 
-    def _fold_answers(self, view: View, records: list[dict[str, Any]]) -> None:
+    def _fold_answers(self, view: View, requests: list[Request], records: list[dict[str, Any]]) -> None:
         for a in view.answers:
             req = self.pending.pop(a.id, None)
             if req is None or a.index != view.index:
                 continue
-            if req.kind == "choose":
+            if req.kind == "synonyms":
+                self._fold_synonyms(view, req, a, requests, records)
+            elif req.kind == "choose":
                 self.choose_pending = False
                 self._fold_choice(view, req, a, records)
             elif req.kind == "verify":
                 self._fold_verdict(view, req, a, records)
+
+    def _fold_synonyms(self, view: View, req: Request, a: m.VlmAnswerMeta, requests: list[Request],
+                       records: list[dict[str, Any]]) -> None:
+        if a.error is not None:  # no synonyms then: the detector keeps its own matching of the name
+            self._record(records, view, "synonyms_ignored", a.error, request=a.id)
+            return
+        if not req.candidates:  # the proposal: rank the detector's labels against it, then confirm
+            assert self.ranker is not None
+            ranked = [lab for lab in self.ranker(a.synonyms) if lab not in view.target_labels]
+            self._record(records, view, "synonyms", "proposed", aliases=a.synonyms, ranked=ranked)
+            if ranked:
+                self._ask(requests, "synonyms", ranked, [], view.now_s + self.cfg.synonyms_deadline_s)
+            return
+        self.queries_out = list(a.synonyms)
+        self._record(records, view, "synonyms", "confirmed", labels=a.synonyms, candidates=req.candidates,
+                     probs=a.probs)
 
     def _fold_choice(self, view: View, req: Request, a: m.VlmAnswerMeta, records: list[dict[str, Any]]) -> None:
         if a.error is not None or a.choice is None or not 0 <= a.choice < len(req.points):

@@ -8,7 +8,7 @@ decision is appended, with its time, inputs and reason, to `decisions.jsonl` in 
 from __future__ import annotations
 
 import json
-from typing import IO
+from typing import IO, Literal
 
 import numpy as np
 from pydantic import Field
@@ -16,6 +16,7 @@ from pydantic import Field
 from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext, StageParams
 from stages.common import messages as m
 from stages.planning.policy import PolicyConfig, Request, RtnavPolicy, View
+from stages.planning.synonyms import VocabularyRanker, vocabulary_of
 
 
 class PlannerParams(StageParams):
@@ -25,21 +26,33 @@ class PlannerParams(StageParams):
     max_choices: int = Field(default=8, ge=2)
     verify_deadline_s: float = Field(default=8.0, gt=0)
     choose_deadline_s: float = Field(default=4.0, gt=0)
+    # RTNav's synonyms step at each episode's start (needs the VLM and a `queries` channel to the
+    # detector); `vocabulary` names the detector's label set: coco (centernet), categories
+    # (semantic), open (owlv2)
+    synonyms: bool = False
+    vocabulary: Literal["coco", "categories", "open"] = "coco"
+    synonym_floor: float = Field(default=0.5, ge=0, le=1)  # MiniLM similarity a label needs to be asked about
 
 
 class PlannerStage(Stage):
     Params = PlannerParams
     reads = {"state": m.STATE, "frontiers": m.FRONTIERS, "objects": m.OBJECTS, "nav_status": m.NAV_STATUS,
              "vlm_answers": m.VLM_ANSWERS.optional()}
-    writes = {"goal": m.GOAL, "vlm_requests": m.VLM_REQUESTS.optional()}
+    writes = {"goal": m.GOAL, "vlm_requests": m.VLM_REQUESTS.optional(), "queries": m.QUERIES.optional()}
 
     def setup(self, ctx: StageContext) -> None:
         p: PlannerParams = ctx.params
+        self.has_vlm = "vlm_requests" in ctx.channels
+        ranker = None
+        if p.synonyms and self.has_vlm:
+            ranker = VocabularyRanker(vocabulary_of(p.vocabulary), floor=p.synonym_floor)
+            ranker(["warm up"])  # the embedding model loads now, not on the clock
+            if "queries" not in ctx.channels:
+                ctx.log.warning("synonyms: no queries channel to the detector; confirmed synonyms only logged")
         self.policy = RtnavPolicy(PolicyConfig(accept_p_yes=p.accept_p_yes, reject_p_yes=p.reject_p_yes,
                                                stop_radius_m=p.stop_radius_m, max_choices=p.max_choices,
                                                verify_deadline_s=p.verify_deadline_s,
-                                               choose_deadline_s=p.choose_deadline_s))
-        self.has_vlm = "vlm_requests" in ctx.channels
+                                               choose_deadline_s=p.choose_deadline_s), ranker)
         self.log: IO[str] | None = open(ctx.run_dir / "decisions.jsonl", "a") if ctx.run_dir else None  # noqa: SIM115
         self.records: list[dict] = []  # kept when there is no run folder (unit tests)
         self.outbox: list[Request] = []
@@ -83,6 +96,8 @@ class PlannerStage(Stage):
             out["vlm_requests"] = Out({}, m.VlmRequestMeta(
                 id=req.id, kind=req.kind, index=s.index, target=s.category, text=req.text,
                 candidates=req.candidates, points=req.points, deadline_ns=int(req.deadline_s * 1e9)))
+        if decision.queries is not None and "queries" in self.ctx.channels:
+            out["queries"] = Out({}, m.QueriesMeta(index=s.index, episode=s.episode, labels=decision.queries))
         for rec in decision.records:
             self._write(rec)
         return out

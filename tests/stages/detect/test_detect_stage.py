@@ -130,3 +130,27 @@ def test_centernet_is_queried_with_the_episode_target() -> None:
     s._new_episode("fireplace")
     assert fake.queries == [["couch"], []]  # an unmatched target clears the queries
     assert s.target_labels == ()
+
+
+def test_confirmed_synonyms_join_the_target_labels_and_the_queries() -> None:
+    from types import SimpleNamespace
+
+    fake = FakeCenterNet()
+    s = DetectStage.__new__(DetectStage)
+    s.detector, s.p, s.ctx = fake, DetectParams(backend="centernet"), SimpleNamespace(log=logging.getLogger("t"))
+    s.applied = ()
+    s._new_episode("sofa")
+    s._add_synonyms(["bench", "couch", "not a coco label"])  # known labels only; couch is there already
+    assert s.target_labels == ("couch", "bench") and fake.queries[-1] == ["couch", "bench"]
+    s._add_synonyms(["bench", "couch", "not a coco label"])  # the same again: nothing to redo
+    assert len(fake.queries) == 2
+    s._new_episode("bed")  # a new episode starts from its own match
+    assert s.target_labels == ("bed",) and fake.queries[-1] == ["bed"]
+
+
+def test_queries_of_another_episode_are_ignored(caplog: pytest.LogCaptureFixture) -> None:
+    s = stage(caplog)
+    q = received({}, m.QueriesMeta(index=1, episode="1", labels=["chair"]))
+    assert s.step({"obs": obs(0, "sofa"), "queries": q})["detections"].meta.target_labels == ["couch"]
+    q = received({}, m.QueriesMeta(index=0, episode="0", labels=["chair"]))
+    assert s.step({"obs": obs(0, "sofa"), "queries": q})["detections"].meta.target_labels == ["couch", "chair"]

@@ -169,3 +169,30 @@ def test_turning_left_and_right_on_the_spot_bans_the_frontier() -> None:
             break
     assert any(math.dist(b, first) < 0.1 for b in p.banned) and (d.goal.x, d.goal.z) != first
     assert 5.0 <= 0.1 * k <= 8.0  # after the 5 s hold, not at the first flips
+
+
+def test_synonyms_proposed_ranked_and_confirmed_at_the_episode_start() -> None:
+    asked: list[list[str]] = []
+
+    def ranker(aliases: list[str]) -> list[str]:
+        asked.append(aliases)
+        return ["couch", "bench", "chair"]
+
+    p = RtnavPolicy(ranker=ranker)
+    d = p.tick(view(0.0))
+    (req,) = [r for r in d.requests if r.kind == "synonyms"]
+    assert req.candidates == [] and d.queries is None  # first the proposal
+    d = p.tick(view(0.5, answers=[answer(req.id, "synonyms", synonyms=["sofa", "settee"])]))
+    (conf,) = [r for r in d.requests if r.kind == "synonyms"]
+    assert asked == [["sofa", "settee"]] and conf.candidates == ["bench", "chair"]  # couch is a target label already
+    d = p.tick(view(1.0, answers=[answer(conf.id, "synonyms", synonyms=["bench"], probs=[0.8, 0.2])]))
+    assert d.queries == ["bench"]
+    assert p.tick(view(1.5)).queries is None  # said once
+
+
+def test_failed_synonyms_leave_the_detector_to_its_own_match() -> None:
+    p = RtnavPolicy(ranker=lambda aliases: ["bench"])
+    (req,) = [r for r in p.tick(view(0.0)).requests if r.kind == "synonyms"]
+    d = p.tick(view(0.5, answers=[answer(req.id, "synonyms", error="malformed")]))
+    assert not [r for r in d.requests if r.kind == "synonyms"] and d.queries is None
+    assert not [r for r in RtnavPolicy().tick(view(0.0)).requests if r.kind == "synonyms"]  # no ranker: not asked
