@@ -87,6 +87,7 @@ class DetectionsMeta(EpisodeTag):
 class MapMeta(EpisodeTag):
     origin_xz: tuple[float, float]  # world (x, z) of the map's centre
     px_per_m: float = Field(gt=0)
+    step: int = -1  # the sim step of the newest frame folded in
 
 
 class FrontiersMeta(EpisodeTag):

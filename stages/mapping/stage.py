@@ -97,7 +97,7 @@ class MapperStage(Stage):
         return {
             "map": Out({"obstacles": self.map.obstacles, "explored": self.map.explored,
                         "navigable": self.map.navigable},
-                       m.MapMeta(**tag, origin_xz=cfg.origin_xz, px_per_m=cfg.px_per_m)),
+                       m.MapMeta(**tag, origin_xz=cfg.origin_xz, px_per_m=cfg.px_per_m, step=meta.step)),
             "frontiers": Out({"waypoints": wp}, m.FrontiersMeta(**tag, n=len(lengths), lengths_m=lengths,
                                                                 total=len(fronts))),
             "objects": Out({}, m.ObjectsMeta(**tag, **self._objects_meta(pose), target_labels=self.target_labels)),

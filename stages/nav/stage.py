@@ -10,7 +10,9 @@ sends the STOP action with the planner's reason; `idle` holds still. It reports 
 TurnLeft, TurnRight), as the synchronous baselines do: one action per state, sent only once the
 sim has applied the previous one and finished it (`cmd_step`, `acting` on the state); with nothing
 to do it sends nothing, and the `sync` world waits. In `sync` run it on a timer (`rate_hz`), not
-triggered by the state, so that a new goal is taken up without a new state.
+triggered by the state, so that a new goal is taken up without a new state; `wait_for_map` holds
+each action until the map has folded the frame of the state it answers (a synchronous agent
+perceives, then acts).
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ class NavParams(StageParams):
     recover_s: float = Field(default=0.4, ge=0)  # after a collision, turn towards the path for this long
     goal_moved_m: float = Field(default=0.25, gt=0)  # a goal moved further than this is a new plan
     mode: Literal["velocity", "discrete"] = "velocity"  # (v, w, pitch rate) at the state's rate, or actions
+    wait_for_map: bool = False  # discrete: act only on a map that has seen the state's frame
 
 
 class NavStage(Stage):
@@ -97,6 +100,9 @@ class NavStage(Stage):
         discrete = self.p.mode == "discrete"
         if discrete and (s.acting or s.cmd_step < self.sent_step or s.step <= self.sent_step):
             return None  # the last action is not applied and done yet, or this state was answered
+        if discrete and self.p.wait_for_map and (grid is None or grid.meta.index != s.index
+                                                 or grid.meta.step < s.step):
+            return None  # the map has not folded this state's frame yet
         now_s = state.write_ns / 1e9
         if s.collided:  # the map missed an obstacle: remember it just ahead, and plan around it
             ahead = s.limits.radius + 0.1

@@ -40,5 +40,24 @@ def test_rtnav_reaches_its_target_in_real_time(tmp_path: Path, episode_file: str
     decisions = [json.loads(ln) for ln in (p.run_dir / "decisions.jsonl").read_text().splitlines()]
     kinds = [d["kind"] for d in decisions]
     assert kinds[0] == "episode" and "spin_done" in kinds and "accept" in kinds and kinds[-1] == "stop"
+    assert any(d["kind"] == "synonyms" and d["reason"] == "proposed" for d in decisions), decisions[:5]
     summary = json.loads((p.run_dir / "summary.json").read_text())
     assert summary["success_rate"] == 1.0 and summary["sim_missed_ticks_pct"] < 0.05, summary
+
+
+def test_rtnav_with_discrete_actions_in_sync_mode(tmp_path: Path, episode_file: str) -> None:
+    """The synchronous baselines' executor: the same agent, the nav stage sending discrete actions on
+    a timer, the world waiting for each; the episode must end at its target within the action budget."""
+    doc = load_doc(ROOT / "profiles" / "rtnav-oracle.yaml")
+    doc["stages"]["sim"]["params"]["max_actions"] = 300
+    nav = doc["stages"]["nav"]
+    nav.pop("trigger")
+    nav["rate_hz"] = 30
+    nav.setdefault("params", {}).update(mode="discrete", wait_for_map=True)
+    p = Pipeline(tmp_path, doc, clock="sync", extra=["--episodes", episode_file, "--limit", "1"])
+    try:
+        assert p.wait_exit(timeout=400) == 0, p.output
+    finally:
+        p.kill()
+    (ep,) = [json.loads(ln) for ln in (p.run_dir / "episodes.jsonl").read_text().splitlines()]
+    assert ep["success"] and ep["end_reason"] == "stop: found", ep

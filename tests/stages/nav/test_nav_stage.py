@@ -20,8 +20,9 @@ def state(step: int, pose=(0.0, 0.0, 0.0, 0.0), collided: bool = False, cmd_step
     return received({"pose": np.array(pose, np.float64)}, meta, seq=step)
 
 
-def grid(free: np.ndarray, seq: int = 1):
-    return received({"navigable": free}, m.MapMeta(index=0, episode="e", origin_xz=(0.0, 0.0), px_per_m=20.0), seq=seq)
+def grid(free: np.ndarray, seq: int = 1, step: int = -1):
+    return received({"navigable": free}, m.MapMeta(index=0, episode="e", origin_xz=(0.0, 0.0), px_per_m=20.0,
+                                                   step=step), seq=seq)
 
 
 def goal(kind: str, gid: int = 1, x: float = 0.0, z: float = 0.0, reason: str = ""):
@@ -80,3 +81,12 @@ def test_discrete_mode_sends_one_action_per_finished_one() -> None:
     assert "cmd" not in out and out["nav_status"].meta.state == "idle"  # nothing to do: the sync world waits
     out = nav.step({"state": state(11, cmd_step=10), "map": grid(free), "goal": goal("stop", 4, reason="explored")})
     assert out["cmd"].meta.action == "STOP" and out["cmd"].meta.reason == "explored"
+
+
+def test_discrete_mode_can_wait_for_the_map_of_the_frame() -> None:
+    nav = NavStage.for_test({"mode": "discrete", "wait_for_map": True}, dims={"S": S})
+    free = np.ones((S, S), bool)
+    g = goal("point", 1, 0.0, -3.0)
+    assert nav.step({"state": state(5, cmd_step=-1), "map": grid(free, step=4), "goal": g}) is None  # an older map
+    out = nav.step({"state": state(5, cmd_step=-1), "map": grid(free, 2, step=5), "goal": g})
+    assert out["cmd"].meta.action == "MOVE_FORWARD"
