@@ -45,8 +45,10 @@ stages:
     # "mattress" for bed, then confirms "remote" as a tv (p_yes 0.59) and answers toilet with a list
     # that never closes (README: the agent). On with the oracle stand-in (rtnav-oracle.yaml).
     # Gemma 3 270M (a base model, few-shot) separates true from false candidates by ~0.1 of p_yes
-    # (probe: true 0.60-0.71, false 0.47-0.59): the paper's 0.90 would accept nothing. These are the
-    # probe's, pending calibration on `val` (README: calibrating the acceptance threshold).
+    # (probe: true 0.60-0.71, false 0.47-0.59): the paper's 0.90 would accept nothing. Calibrated on
+    # 12 `val` episodes (README: calibrating the acceptance threshold): 33 verifications of 8
+    # objects, all true, the lowest best-p_yes of a true object 0.63; no false candidate came up, so
+    # 0.62 (the probe's) stays, just under it.
     params: {accept_p_yes: 0.62, reject_p_yes: 0.56, synonyms: false, vocabulary: coco}
     restart: {policy: on-failure, max: 3, backoff_s: 0.5}
   nav:
