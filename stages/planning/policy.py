@@ -17,7 +17,8 @@ decide. The phases of an episode:
   times means blacklisted; a target accepted from 3 m or more is provisional until verified again
   within 3 m;
 - approach: the accepted target's goal point; stop within `stop_radius_m` of it, or when stalled
-  near it;
+  near it; no path to it, or no progress towards it (< 0.15 m in 20 s, farther than the stall
+  radius), gives it up and explores on;
 - watchdogs: no progress (< 0.15 m in 20 s) and oscillation (`oscillation.py`: 6 of the last 8
   turns are left/right flips, for 5 s, going nowhere) ban the frontier; no frontier for 5 s spins again
   and lifts the bans (the paper clears the explored area), and a second time with none means the
@@ -175,6 +176,7 @@ class RtnavPolicy:
             self._spin(view, records)
         if self.phase == "explore" and self.target is not None:
             self.phase = "approach"
+            self.progress_anchor = (view.now_s, view.pose[:2])
             self._record(records, view, "approach", "target accepted", object=self.target.id,
                          label=self.target.label, provisional=self.target_provisional)
         if self.phase == "approach":
@@ -400,6 +402,16 @@ class RtnavPolicy:
         d = _dist(view.pose[:2], goal)
         if self.goal.kind != "point" or _dist((self.goal.x, self.goal.z), goal) > 0.2:
             self._set_goal(view, "point", f"approach {cur.label}", goal, self.cfg.stop_radius_m / 2)
+        if view.nav is not None and view.nav.goal_id == self.goal.id and view.nav.state == "unreachable":
+            self._give_up_target(view, records, cur, "target_unreachable", "no path to the target")
+            return
+        t0, p0 = self.progress_anchor
+        if _dist(view.pose[:2], p0) >= self.cfg.progress_m:
+            self.progress_anchor = (view.now_s, view.pose[:2])
+        elif view.now_s - t0 >= self.cfg.progress_s and d > self.cfg.stall_radius_m:
+            self._give_up_target(view, records, cur, "target_stuck",
+                                 f"no progress towards it in {self.cfg.progress_s:.0f} s, {d:.1f} m away")
+            return
         if self.target_provisional:
             return  # the re-verification within 3 m decides
         if d <= self.cfg.stop_radius_m:
@@ -411,10 +423,15 @@ class RtnavPolicy:
                 self._stop(view, records, "found", f"stalled {d:.2f} m from the {cur.label}")
         else:
             self.near_since = None
-        if view.nav is not None and view.nav.goal_id == self.goal.id and view.nav.state == "unreachable":
-            self._verdict(cur.id)["rejections"] = self.cfg.blacklist_after
-            self._record(records, view, "target_unreachable", "no path to the target", object=cur.id)
-            self.target, self.phase, self.frontier = None, "explore", None
+
+    def _give_up_target(self, view: View, records: list[dict[str, Any]], obj: m.MapObject, kind: str,
+                        why: str) -> None:
+        """No way to the target (nav says so, or the robot got nowhere for a while): back to exploring,
+        the object counted out as if rejected three times."""
+        self._verdict(obj.id)["rejections"] = self.cfg.blacklist_after
+        self._record(records, view, kind, why, object=obj.id)
+        self.target, self.phase, self.frontier = None, "explore", None
+        self.progress_anchor = (view.now_s, view.pose[:2])
 
     def _stop(self, view: View, records: list[dict[str, Any]], reason: str, why: str) -> None:
         self._set_goal(view, "stop", reason)

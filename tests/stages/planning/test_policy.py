@@ -196,3 +196,25 @@ def test_failed_synonyms_leave_the_detector_to_its_own_match() -> None:
     d = p.tick(view(0.5, answers=[answer(req.id, "synonyms", error="malformed")]))
     assert not [r for r in d.requests if r.kind == "synonyms"] and d.queries is None
     assert not [r for r in RtnavPolicy().tick(view(0.0)).requests if r.kind == "synonyms"]  # no ranker: not asked
+
+
+def test_an_approach_that_gets_nowhere_gives_the_target_up() -> None:
+    p = RtnavPolicy()
+    t = spun(p)
+    couch = obj(7, "couch", 0.0, -5.0)  # accepted from 5 m: provisional, yet the watchdog holds
+    (verify,) = p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[couch])).requests[-1:]
+    p.tick(view(t + 0.1, frontiers=[(5.0, 0.0)], objects=[couch], answers=[answer(verify.id, "verify", p_yes=0.97)]))
+    assert p.phase == "approach"
+    d = p.tick(view(t + 10, pose=(0.0, -0.1, 0.0), frontiers=[(5.0, 0.0)], objects=[couch]))
+    assert p.phase == "approach"  # 10 s: not yet
+    d = p.tick(view(t + 21, pose=(0.0, -0.1, 0.0), frontiers=[(5.0, 0.0)], objects=[couch]))
+    assert p.target is None and p.phase == "explore" and p.verdicts[7]["rejections"] == 3
+    assert any(r["kind"] == "target_stuck" for r in d.records)
+    # moving towards it keeps the approach going
+    p = RtnavPolicy()
+    t = spun(p)
+    (verify,) = p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[couch])).requests[-1:]
+    p.tick(view(t + 0.1, frontiers=[(5.0, 0.0)], objects=[couch], answers=[answer(verify.id, "verify", p_yes=0.97)]))
+    for k in range(1, 5):
+        p.tick(view(t + 10 * k, pose=(0.0, -0.5 * k, 0.0), frontiers=[(5.0, 0.0)], objects=[couch]))
+    assert p.phase == "approach" and p.target is not None
