@@ -41,6 +41,7 @@ class NavParams(StageParams):
     clearance_m: float = Field(default=0.1, ge=0)  # room kept beyond the map's own dilation by the radius
     recover_s: float = Field(default=0.4, ge=0)  # after a collision, turn towards the path for this long
     goal_moved_m: float = Field(default=0.25, gt=0)  # a goal moved further than this is a new plan
+    bump_replan_s: float = Field(default=0.5, ge=0)  # collisions replan at most this often
     mode: Literal["velocity", "discrete"] = "velocity"  # (v, w, pitch rate) at the state's rate, or actions
     wait_for_map: bool = False  # discrete: act only on a map that has seen the state's frame
 
@@ -59,6 +60,7 @@ class NavStage(Stage):
         self.replans = 0
         self.why = ""
         self.recover_until = -math.inf
+        self.bump_planned_at = -math.inf
         self.bumps: list[tuple[float, float]] = []  # where the robot ran into what the map did not show
         self.episode: int | None = None
         self.sent_step = -1  # discrete: the state step of the last action sent
@@ -107,8 +109,9 @@ class NavStage(Stage):
         if s.collided:  # the map missed an obstacle: remember it just ahead, and plan around it
             ahead = s.limits.radius + 0.1
             self.bumps.append((x - math.sin(yaw) * ahead, z - math.cos(yaw) * ahead))
-            self.plan_for = None
             self.recover_until = now_s + self.p.recover_s
+            if now_s - self.bump_planned_at >= self.p.bump_replan_s:  # not on every step of a long scrape
+                self.plan_for, self.bump_planned_at = None, now_s
         goal: m.GoalMeta | None = goal_msg.meta if goal_msg is not None and goal_msg.meta.index == s.index else None
         cmd, action, reason = Command(), None, ""
         status, remaining = "idle", 0.0

@@ -61,6 +61,9 @@ def test_a_collision_is_remembered_and_planned_around() -> None:
     assert nav.bumps and out["cmd"].arrays["cmd"][0] == 0.0  # turning away, not pushing on
     near_bump = [p for p in nav.path if -0.5 < p[1] < -0.1]  # the bump: 0.28 m ahead, blocked 0.18 m round
     assert near_bump and all(abs(p[0]) > 0.18 for p in near_bump), nav.path
+    replans = nav.replans
+    nav.step({"state": state(3, collided=True), "map": grid(free), "goal": goal("point", 1, 0.0, -3.0)})
+    assert len(nav.bumps) == 2 and nav.replans == replans  # scraping on: remembered, replanned at most at 2 Hz
 
 
 def test_discrete_mode_sends_one_action_per_finished_one() -> None:
