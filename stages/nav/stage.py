@@ -110,7 +110,8 @@ class NavStage(Stage):
             ahead = s.limits.radius + 0.1
             self.bumps.append((x - math.sin(yaw) * ahead, z - math.cos(yaw) * ahead))
             self.recover_until = now_s + self.p.recover_s
-            if now_s - self.bump_planned_at >= self.p.bump_replan_s:  # not on every step of a long scrape
+            # not on every 30 Hz step of a long scrape; a discrete action is one step: always
+            if discrete or now_s - self.bump_planned_at >= self.p.bump_replan_s:
                 self.plan_for, self.bump_planned_at = None, now_s
         goal: m.GoalMeta | None = goal_msg.meta if goal_msg is not None and goal_msg.meta.index == s.index else None
         cmd, action, reason = Command(), None, ""

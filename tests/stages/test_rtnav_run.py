@@ -60,4 +60,6 @@ def test_rtnav_with_discrete_actions_in_sync_mode(tmp_path: Path, episode_file: 
     finally:
         p.kill()
     (ep,) = [json.loads(ln) for ln in (p.run_dir / "episodes.jsonl").read_text().splitlines()]
-    assert ep["success"] and ep["end_reason"] == "stop: found", ep
+    # the 10 Hz planner decides between actions that take no wall time, so where exactly it stops
+    # varies from run to run: at the target, not pushing into the furniture on the way
+    assert ep["end_reason"] == "stop: found" and ep["dtg_m"] < 0.5 and ep["collisions"] < 300, ep

@@ -93,3 +93,14 @@ def test_discrete_mode_can_wait_for_the_map_of_the_frame() -> None:
     assert nav.step({"state": state(5, cmd_step=-1), "map": grid(free, step=4), "goal": g}) is None  # an older map
     out = nav.step({"state": state(5, cmd_step=-1), "map": grid(free, 2, step=5), "goal": g})
     assert out["cmd"].meta.action == "MOVE_FORWARD"
+
+
+def test_discrete_mode_replans_on_every_collision() -> None:
+    nav = NavStage.for_test({"mode": "discrete"}, dims={"S": S})
+    free = np.ones((S, S), bool)
+    g = goal("point", 1, 0.0, -3.0)
+    nav.step({"state": state(1, cmd_step=-1), "map": grid(free), "goal": g})
+    nav.step({"state": state(2, cmd_step=1, collided=True), "map": grid(free), "goal": g})
+    replans = nav.replans
+    out = nav.step({"state": state(3, cmd_step=2, collided=True), "map": grid(free), "goal": g})
+    assert nav.replans == replans + 1 and out["cmd"].meta.action in ("TURN_LEFT", "TURN_RIGHT")  # not into it again
