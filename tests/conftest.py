@@ -34,3 +34,14 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     if left:
         print(f"\nFAIL: the test suite left shared-memory objects behind: {left}")
         session.exitstatus = 1
+
+
+SLOW_TIMEOUT_S = 600  # whole benchmarks and episodes wait on their own, longer bounds (up to 600 s)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """`slow` tests get pytest-timeout's bound raised to what their own waits allow: on a loaded VM
+    the perception benchmark's quick run, 47 s quiet, passed 120 s once."""
+    for item in items:
+        if item.get_closest_marker("slow") and not item.get_closest_marker("timeout"):
+            item.add_marker(pytest.mark.timeout(SLOW_TIMEOUT_S))
