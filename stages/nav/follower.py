@@ -61,13 +61,20 @@ def _along(path: np.ndarray, i: int, start: np.ndarray, dist: float) -> np.ndarr
     return path[-1]
 
 
-def along_path(path: np.ndarray, p: np.ndarray, dist: float) -> tuple[np.ndarray, float]:
-    """(the point `dist` metres along the polyline from its point closest to p, the length left
-    from that closest point to the end)."""
+def _locate(path: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, int, np.ndarray, float]:
+    """The path (a lone point padded into a segment from p), the segment and point closest to p,
+    and the length left from there to the end."""
     if len(path) < 2:
         path = np.vstack([p, path[-1] if len(path) else p])
     i, _, q = _closest(path, p)
     remaining = float(np.hypot(*(path[i + 1] - q))) + float(np.hypot(*np.diff(path[i + 1:], axis=0).T).sum())
+    return path, i, q, remaining
+
+
+def along_path(path: np.ndarray, p: np.ndarray, dist: float) -> tuple[np.ndarray, float]:
+    """(the point `dist` metres along the polyline from its point closest to p, the length left
+    from that closest point to the end)."""
+    path, i, q, remaining = _locate(path, p)
     return _along(path, i, q, dist), remaining
 
 
@@ -78,12 +85,8 @@ def track(pose: Pose, path: list[Point], cfg: FollowerConfig = FollowerConfig(),
     slide): turn in place towards the path just ahead, then creep along it, round the corner it was
     cutting with its lookahead.
     """
-    pts = np.asarray(path, np.float64)
     p = np.array([pose.x, pose.z])
-    if len(pts) < 2:
-        pts = np.vstack([p, pts[-1] if len(pts) else p])
-    i, _, q = _closest(pts, p)
-    remaining = float(np.hypot(*(pts[i + 1] - q))) + float(np.hypot(*np.diff(pts[i + 1:], axis=0).T).sum())
+    pts, i, q, remaining = _locate(np.asarray(path, np.float64), p)
     to_end = float(np.hypot(*(pts[-1] - p)))
     if to_end <= cfg.arrive_m or (remaining <= cfg.arrive_m and to_end <= 2 * cfg.arrive_m):
         return Tracking(Command(), 0.0, 0.0, True)
