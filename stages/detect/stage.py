@@ -143,7 +143,8 @@ class DetectStage(Stage):
             self.target_labels = self.detector.vocabulary
         elif self.detector.name == "centernet":
             self.detector.set_queries(list(self.target_labels))
-        self.ctx.log.info("target %r: synonyms %s join its labels", self.category, list(extra))
+        if extra:
+            self.ctx.log.info("target %r: synonyms %s join its labels", self.category, list(extra))
 
     def pack(self, det: Detections, frame: FrameInput, pose: np.ndarray,
              camera: m.CameraMeta) -> dict[str, np.ndarray]:
