@@ -126,11 +126,11 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    seeds = (101, 102) if args.quick else None
+    seeds = (101,) if args.quick else None  # quick: a smoke run of every case, its figures meaningless
     sets = {sh: render_set(catalogue, seeds=seeds, shading=SHADINGS[sh]) if seeds
             else render_set(catalogue, shading=SHADINGS[sh]) for sh in shadings}
     samples = sets[shadings[0]]
-    reps = 5 if args.quick else 20
+    reps = 3 if args.quick else 20
     frames = [s.frame.rgb for s in samples[:reps]]
     results: list[dict] = []
     for threads in (1, 2):
@@ -182,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     results.append({"name": "frontiers", "width": 1000, "height": 1000, "p50_ms": float(np.median(fr)),
                     "p95_ms": float(np.percentile(fr, 95))})
     results.append({"name": "runner_vs_tfjs", "max_abs_err": max_abs_err_vs_reference(det.model)})
-    results.extend(variant_results(frames, samples, labels, CATEGORIES))
+    results.extend(variant_results(frames, samples[:6] if args.quick else samples, labels, CATEGORIES))
     extra = {"renders": len(samples), "render_size": "320x240", "label_map": labels}
     if args.json:
         clean = [{k: (None if isinstance(v, float) and v != v else v) for k, v in r.items()} for r in results]

@@ -415,13 +415,14 @@ class Supervisor:
             with contextlib.suppress(Exception):
                 inst.command("stop")
         deadline = time.monotonic() + STOP_GRACE_S
-        for st, inst in self._instances():
-            left = max(0.0, deadline - time.monotonic())
+        instances = self._instances()
+        for _st, inst in instances:  # every process gone first: retiring one (its spans) takes time
             try:
-                inst.proc.wait(left)
+                inst.proc.wait(max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 self._kill(inst)
-                inst.proc.wait()
+        for st, inst in instances:
+            inst.proc.wait()
             self._retire(st, inst)
             st.current = st.standby = None
             if st.swap is not None:

@@ -1,8 +1,8 @@
 # The RTNav agent in the embedded simulator, one process per stage, sized for this 2-core machine:
 # the world steps at 30 Hz and renders 320x240 RGB-D at 5 Hz; CenterNet (1 thread) detects on the
 # newest frame when free; the mapper folds every frame and detection; the planner decides at 10 Hz
-# and asks the VLM (Gemma 3 270M in process, text only) without waiting for it; nav plans by fast
-# marching and follows the path on every state (30 Hz).
+# and asks the VLM (Gemma 3 270M in process, text only) without waiting for it; the path stage plans
+# by fast marching at 10 Hz when needed, and nav follows its newest path on every state (30 Hz).
 #   python -m pipeline run profiles/rtnav.yaml --episodes data/objectnav/val_mini/val_mini.json.gz --limit 3
 # Variants without a copied file, e.g. the ceiling of the agent's own logic:
 #   --set stages.vlm.params.backend=oracle --set stages.detector.params.backend=semantic (needs the masks:
@@ -11,7 +11,8 @@ extends: perception.yaml
 channels:
   oracle_path: null
   goal: {kind: slot, meta_max: 512}
-  nav_status: {kind: slot, meta_max: 512}
+  nav_status: {kind: slot, meta_max: 2048}  # with the newest 50 bumps, for the path stage
+  path: {kind: slot, meta_max: 512, arrays: {points: {dtype: float64, shape: [256, 2]}}}
   vlm_requests: {kind: ring, depth: 32, meta_max: 4096}
   vlm_answers: {kind: ring, depth: 32, meta_max: 2048}
   truth: {kind: slot, meta_max: 2048}  # privileged: only the `oracle` VLM stand-in reads it
@@ -51,11 +52,20 @@ stages:
     # 0.62 (the probe's) stays, just under it.
     params: {accept_p_yes: 0.62, reject_p_yes: 0.56, synonyms: false, vocabulary: coco}
     restart: {policy: on-failure, max: 3, backoff_s: 0.5}
+  path:  # fast marching off the control loop: nav never waits for a plan
+    impl: stages.nav.path_stage:PathStage
+    rate_hz: 10
+    budget_ms: 100
+    threads: 1
+    reads: [state, map, goal, nav_status]
+    writes: [path]
+    restart: {policy: on-failure, max: 3, backoff_s: 0.2}
   nav:
     impl: stages.nav.stage:NavStage
     trigger: state
     budget_ms: 30
-    reads: [state, map, goal]
+    threads: 1
+    reads: [state, path, goal]
     writes: [cmd, nav_status]
     restart: {policy: on-failure, max: 3, backoff_s: 0.2}
   vlm:

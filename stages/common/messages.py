@@ -129,8 +129,21 @@ class NavStatusMeta(EpisodeTag):
     """Navigation's report on the goal it follows."""
 
     goal_id: int
-    state: Literal["idle", "following", "arrived", "unreachable", "recovering", "spinning", "stopped"]
+    state: Literal["idle", "planning", "following", "arrived", "unreachable", "recovering", "spinning", "stopped"]
     remaining_m: float = 0.0
+    replans: int = 0
+    bump_count: int = 0  # collisions with what the map did not show, this episode
+    bumps: list[tuple[float, float]] = []  # where the newest of them were, (x, z), for the path stage
+
+
+class PathMeta(EpisodeTag):
+    """The path stage's polyline to a goal, which the nav stage follows."""
+
+    goal_id: int
+    status: Literal["ok", "unreachable", "start blocked"]
+    n: int = Field(ge=0)  # points of the array used
+    bumps: int = 0  # the bump count (nav's) it was planned around
+    map_step: int = -1  # the newest map step the stage had looked at when it published
     replans: int = 0
 
 
@@ -201,6 +214,7 @@ FRONTIERS = Port(arrays={"waypoints": Array("float64", ("F", 2))}, meta=Frontier
 OBJECTS = Port(meta=ObjectsMeta)
 GOAL = Port(meta=GoalMeta)
 NAV_STATUS = Port(meta=NavStatusMeta)
+PATH = Port(arrays={"points": Array("float64", ("P", 2))}, meta=PathMeta)
 VLM_REQUESTS = Port(meta=VlmRequestMeta, kind="ring")
 VLM_ANSWERS = Port(meta=VlmAnswerMeta, kind="ring")
 TRUTH = Port(meta=TruthMeta)

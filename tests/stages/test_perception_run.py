@@ -10,7 +10,6 @@ import pytest
 from pipeline.graph import load_doc
 from stages.sim.episodes import write_split
 from stages.sim.generate import TARGETS, generate
-from stages.sim.scene import CATEGORIES
 from tests.pipeline.harness import Pipeline, processes_mentioning
 
 pytestmark = pytest.mark.slow
@@ -22,14 +21,10 @@ def episode_file(tmp_path_factory: pytest.TempPathFactory) -> str:
     return str(write_split(out, "val_mini", generate(seed=9, scenes=1, per_scene=2), list(TARGETS)))
 
 
-@pytest.mark.parametrize("backend", ["centernet", "semantic"])
-def test_perception_graph_detects_and_maps_while_the_oracle_drives(tmp_path: Path, episode_file: str,
-                                                                   backend: str) -> None:
+def test_perception_graph_detects_and_maps_while_the_oracle_drives(tmp_path: Path, episode_file: str) -> None:
+    """CenterNet, the graph's default; the `semantic` stand-in runs under the supervisor in the
+    agent's tests (tests/stages/test_rtnav_run.py, profiles/rtnav-oracle.yaml)."""
     doc = load_doc(Path(__file__).parents[2] / "profiles" / "perception.yaml")
-    if backend == "semantic":  # the stand-in reads the answer key: the sim must publish the masks
-        masks = {"dtype": "int32", "shape": [240, 320]}
-        doc["channels"]["obs"]["arrays"] |= {"instance": masks, "category": dict(masks)}
-        doc["stages"]["detect"]["params"] = {"backend": "semantic"}
     p = Pipeline(tmp_path, doc, clock="sync", extra=["--episodes", episode_file, "--limit", "1"])
     try:
         assert p.wait_exit(timeout=300) == 0, p.output
@@ -45,5 +40,3 @@ def test_perception_graph_detects_and_maps_while_the_oracle_drives(tmp_path: Pat
     (graph,) = [json.loads(ln) for ln in (p.run_dir / "objects.jsonl").read_text().splitlines()]
     assert graph["index"] == 0 and isinstance(graph["objects"], list)
     assert graph["detection_messages"] > 0, graph  # the detector's messages reached the object graph
-    if backend == "semantic":  # detections reached the mapper and became objects of the scene's kinds
-        assert graph["objects"] and {o["label"] for o in graph["objects"]} <= set(CATEGORIES), graph
