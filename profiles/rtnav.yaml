@@ -2,7 +2,7 @@
 # the world steps at 30 Hz and renders 320x240 RGB-D at 5 Hz; CenterNet (1 thread) detects on the
 # newest frame when free; the mapper folds every frame and detection; the planner decides at 10 Hz
 # and asks the VLM (Gemma 3 270M in process, text only) without waiting for it; the path stage plans
-# by fast marching at 10 Hz when needed, and nav follows its newest path on every state (30 Hz).
+# by fast marching when needed (checked on every state), and nav follows its newest path on every state (30 Hz).
 #   python -m pipeline run profiles/rtnav.yaml --episodes data/objectnav/val_mini/val_mini.json.gz --limit 3
 # Variants without a copied file, e.g. the ceiling of the agent's own logic:
 #   --set stages.vlm.params.backend=oracle --set stages.detector.params.backend=semantic (needs the masks:
@@ -52,9 +52,9 @@ stages:
     # 0.62 (the probe's) stays, just under it.
     params: {accept_p_yes: 0.62, reject_p_yes: 0.56, synonyms: false, vocabulary: coco}
     restart: {policy: on-failure, max: 3, backoff_s: 0.5}
-  path:  # fast marching off the control loop: nav never waits for a plan
+  path:  # fast marching off the control loop: nav never waits for a plan (a long plan skips states)
     impl: stages.nav.path_stage:PathStage
-    rate_hz: 10
+    trigger: state
     budget_ms: 100
     threads: 1
     reads: [state, map, goal, nav_status]

@@ -156,7 +156,8 @@ def test_sigterm_shuts_down_within_2s_and_unlinks_everything(tmp_path: Path, pip
     p.proc.send_signal(signal.SIGTERM)
     # The stages are told to stop, and SIGKILLed after STOP_GRACE_S (1.5 s): all gone within 2 s by
     # design; the bound adds 0.5 s for a loaded machine to reap them and for this poll.
-    wait_until(lambda: not processes_mentioning(str(p.run_dir)), timeout=10)
+    # (the supervisor's own command line names the run folder too: it lives on to write the results)
+    wait_until(lambda: not [q for q in processes_mentioning(str(p.run_dir)) if q != p.proc.pid], timeout=10)
     assert time.monotonic() - t0 < 2.5
     assert p.wait_exit() == 0, p.output  # (then the results and plots are written)
     assert list_objects(f"rtnav.{run_id}.") == []

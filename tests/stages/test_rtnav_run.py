@@ -27,7 +27,7 @@ def episode_file(tmp_path_factory: pytest.TempPathFactory) -> str:
 
 def test_rtnav_reaches_its_target_in_real_time(tmp_path: Path, episode_file: str) -> None:
     doc = load_doc(ROOT / "profiles" / "rtnav-oracle.yaml")
-    doc["stages"]["sim"]["params"]["max_episode_s"] = 120
+    doc["stages"]["sim"]["params"]["max_episode_s"] = 200  # t* 11 s; room for a machine 2-5x slower than ours
     p = Pipeline(tmp_path, doc, clock="real", extra=["--episodes", episode_file, "--limit", "1"])
     try:
         assert p.wait_exit(timeout=400) == 0, p.output
@@ -51,12 +51,13 @@ def test_rtnav_with_discrete_actions_in_sync_mode(tmp_path: Path, episode_file: 
     """The synchronous baselines' executor: the same agent, the nav stage sending discrete actions on
     a timer, the world waiting for each; the episode must end at its target within the action budget."""
     doc = load_doc(ROOT / "profiles" / "rtnav-oracle.yaml")
-    doc["stages"]["sim"]["params"]["max_actions"] = 300
+    doc["stages"]["sim"]["params"]["max_actions"] = 500  # ObjectNav's budget
     nav = doc["stages"]["nav"]
     nav.pop("trigger")
     nav["rate_hz"] = 30
     nav.setdefault("params", {}).update(mode="discrete", wait_for_map=True)
     path = doc["stages"]["path"]
+    path.pop("trigger")  # the world waits for an action: no new state comes to trigger a plan
     path["rate_hz"] = 30  # a plan per action as soon as the map has its frame
     path.setdefault("params", {}).update(every_bump=True)
     p = Pipeline(tmp_path, doc, clock="sync", extra=["--episodes", episode_file, "--limit", "1"])
