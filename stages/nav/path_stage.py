@@ -6,8 +6,8 @@ follows the newest path on every state and never waits for a plan. On each tick 
 needed: a new goal, a goal moved further than `goal_moved_m`, new bumps (the collisions nav reports
 on `nav_status`, at most every `bump_replan_s`; every one in `discrete` mode, where a bump is a whole
 action), a start standing in an obstacle, or a grown map (at most every `replan_s`). It publishes
-the path on every tick, with the newest map step it has looked at, so that a synchronous executor
-can wait for a path that has seen its frame.
+the path whenever it replans or sees a newer map, with that map's step, so that a synchronous
+executor can wait for a path that has seen its frame.
 """
 
 from __future__ import annotations
@@ -68,6 +68,7 @@ class PathStage(Stage):
         self.bump_planned_at = -math.inf
         self.forget_before = 0  # bumps before this count are ignored (they walled the robot in)
         self.replans = 0
+        self.published: tuple[int, int, int] | None = None  # (goal id, replans, map step) last published
 
     def _needs_plan(self, goal: m.GoalMeta, grid_seq: int, bump_count: int, now_s: float) -> bool:
         if self.plan_for is None or self.plan_for[0] != goal.id or self.status == "start blocked":
@@ -98,6 +99,10 @@ class PathStage(Stage):
         now_s = state.write_ns / 1e9
         if self._needs_plan(goal, grid.seq, bump_count, now_s):
             self._plan(goal, grid, (x, z), bumps[-BUMPS_USED:], bump_count, s.limits.radius, now_s)
+        news = (goal.id, self.replans, grid.meta.step)
+        if news == self.published:
+            return None  # the same path, seen on the same map: nothing new for nav
+        self.published = news
         pts = np.zeros((self.capacity, 2), np.float64)
         n = 0
         if self.path:

@@ -55,7 +55,7 @@ def test_reported_bumps_are_planned_around_at_most_twice_a_second() -> None:
     near_bump = [p for p in points(out) if -0.5 < p[1] < -0.1]
     assert near_bump and all(abs(p[0]) > 0.18 for p in near_bump), points(out)
     out = ps.step({"state": state(3), "map": grid(free), "goal": g, "nav_status": nav_status(bump * 2)})
-    assert out["path"].meta.replans == 2 and out["path"].meta.bumps == 1  # the same instant: not again
+    assert out is None and ps.replans == 2 and ps.bumps_planned == 1  # the same instant: not again
 
 
 def test_every_bump_replans_for_discrete_actions_and_walls_are_forgotten() -> None:
@@ -68,3 +68,12 @@ def test_every_bump_replans_for_discrete_actions_and_walls_are_forgotten() -> No
     out = ps.step({"state": state(3), "map": grid(free), "goal": g, "nav_status": nav_status(ring, count=25)})
     # walled in by its own bumps: planned without them rather than giving up
     assert out["path"].meta.replans == 3 and out["path"].meta.status == "ok" and out["path"].meta.bumps == 25
+
+
+def test_nothing_is_published_when_neither_the_plan_nor_the_map_is_new() -> None:
+    ps = PathStage.for_test(dims={"S": S, "P": 64})
+    free = np.ones((S, S), bool)
+    g = goal("point", 1, 0.0, -3.0)
+    assert ps.step({"state": state(1), "map": grid(free, step=3), "goal": g}) is not None
+    assert ps.step({"state": state(2), "map": grid(free, step=3), "goal": g}) is None
+    assert ps.step({"state": state(3), "map": grid(free, step=4), "goal": g})["path"].meta.map_step == 4
