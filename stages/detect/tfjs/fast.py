@@ -213,21 +213,19 @@ def optimize(model: GraphModel, variant: str) -> tuple[dict[str, _Node], dict[st
 
 def _without_conv_downstream(nodes: dict[str, _Node], users: dict[str, list[str]], convs: set[str]) -> set[str]:
     """The convs whose output no other conv reads, however indirectly."""
-    memo: dict[str, bool] = {}
-
-    def feeds_conv(name: str) -> bool:
-        stack, order = [name], []
-        while stack:  # iterative post-order: graphs are deep
-            n = stack.pop()
-            if n in memo:
+    feeds: dict[str, bool] = {}  # node -> some conv reads its output, however indirectly
+    for root in convs:
+        stack = [(root, False)]
+        while stack:  # iterative post-order (graphs are deep), each node expanded once: residual
+            n, done = stack.pop()  # joins reached by many paths must not be walked once per path
+            if n in feeds:
                 continue
-            order.append(n)
-            stack.extend(u for u in users[n] if u not in memo)
-        for n in reversed(order):
-            memo[n] = any(u in convs or memo.get(u, False) for u in users[n])
-        return memo[name]
-
-    return {c for c in convs if not feeds_conv(c)}
+            if done:
+                feeds[n] = any(u in convs or feeds[u] for u in users[n])
+                continue
+            stack.append((n, True))
+            stack.extend((u, False) for u in users[n] if u not in feeds)
+    return {c for c in convs if not feeds[c]}
 
 
 _SIGMOID_FLOOR = -87.0  # sigmoid(-87) = 1.6e-38, the smallest normal float32 is 1.2e-38
