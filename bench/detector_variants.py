@@ -25,6 +25,7 @@ from bench.perception_set import CategoryScore, score
 from stages.detect.base import Detections, FrameInput
 from stages.detect.centernet import RUNNERS, CenterNetDetector
 from stages.detect.centernet_model import DETECTIONS, INPUT, KEYPOINTS, centernet_outputs, load_centernet
+from stages.detect.cpu_bf16 import bf16_convolutions
 from stages.detect.reference_check import load_fixtures
 
 _FLOPS: dict[int, float] = {}
@@ -118,9 +119,12 @@ def pooled_scores(det: CenterNetDetector, samples: Sequence, labels: dict[str, s
 
 
 def variant_results(frames: Sequence[np.ndarray], samples: Sequence, labels: dict[str, str],
-                    categories: Sequence[str], runners: Sequence[str] = tuple(RUNNERS),
+                    categories: Sequence[str], runners: Sequence[str] | None = None,
                     threads: Sequence[int] = (1, 2)) -> list[dict]:
-    """One `detector.variant` result per runner and thread count (the contract's units in the keys)."""
+    """One `detector.variant` result per runner and thread count (the contract's units in the keys);
+    by default every preset this CPU can run (no bf16 ones where oneDNN has no bf16 convolutions)."""
+    if runners is None:
+        runners = [r for r, (variant, _) in RUNNERS.items() if variant != "bf16" or bf16_convolutions()]
     dets = {name: CenterNetDetector(runner=name) for name in runners}
     probe = {t: {} for t in threads}
     timings = {}

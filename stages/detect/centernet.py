@@ -29,19 +29,24 @@ import cv2
 import numpy as np
 import torch
 
+from pipeline.errors import UserError
 from stages.detect.base import Detections, FrameInput
 from stages.detect.centernet_model import COCO_LABELS, DETECTIONS, INPUT, KEYPOINTS, WH, load_centernet
 from stages.detect.centernet_model import preprocess as resize_to_input
+from stages.detect.cpu_bf16 import bf16_convolutions, native_bf16
 
-__all__ = ["COCO_LABELS", "QUERY_THRESHOLDS", "RUNNERS", "CenterNetDetector", "Heads", "postprocess", "preprocess",
-           "query_readout"]
+__all__ = ["AUTO_RUNNERS", "COCO_LABELS", "QUERY_THRESHOLDS", "RUNNERS", "RUNNER_NAMES", "CenterNetDetector", "Heads",
+           "postprocess", "preprocess", "query_readout", "resolve_runner"]
 
 # Runner presets: name -> (tfjs runner variant, square input size). 'reference' is TF.js-faithful;
 # the others trade as measured in `python -m bench.perception` (the variants table).
 RUNNERS: dict[str, tuple[str, int]] = {
     "reference": ("reference", 512), "fast": ("fast", 512), "bf16": ("bf16", 512),
-    "fast-384": ("fast", 384), "bf16-384": ("bf16", 384), "bf16-320": ("bf16", 320),
+    "fast-384": ("fast", 384), "bf16-384": ("bf16", 384), "fast-320": ("fast", 320), "bf16-320": ("bf16", 320),
 }
+# Presets resolved on the machine (stages.detect.cpu_bf16): name -> (with native bf16, without).
+AUTO_RUNNERS: dict[str, tuple[str, str]] = {"auto-320": ("bf16-320", "fast-320")}
+RUNNER_NAMES: tuple[str, ...] = (*RUNNERS, *AUTO_RUNNERS)
 
 # Per-label thresholds of the query readout, per runner (the heatmap's values move with the input
 # size), chosen by `python -m bench.query_thresholds --runner R` on 159 lit renders of scenes 201-208,
@@ -50,6 +55,7 @@ RUNNERS: dict[str, tuple[str, int]] = {
 QUERY_THRESHOLDS: dict[str, dict[str, float]] = {
     "reference": {"couch": 0.19, "bed": 0.49, "toilet": 0.22, "tv": 0.22, "chair": 0.24, "potted plant": 0.20},
     "bf16-320": {"couch": 0.16, "bed": 0.41, "toilet": 0.26, "tv": 0.14, "chair": 0.29, "potted plant": 0.18},
+    "fast-320": {"couch": 0.16, "bed": 0.37, "toilet": 0.20, "tv": 0.13, "chair": 0.27, "potted plant": 0.17},
 }
 QUERY_DEFAULT = 0.15
 QUERY_PEAKS = 20  # per channel, best first, before the NMS
@@ -156,6 +162,21 @@ def merge_readouts(topk: Detections, query: Detections, queried: set[str]) -> De
     return both.select(np.argsort(-both.scores, kind="stable"))
 
 
+def resolve_runner(runner: str) -> str:
+    """The RUNNERS preset that `runner` names on this CPU: an AUTO_RUNNERS name picks bf16 only where
+    the CPU has it natively; a bf16 preset where oneDNN cannot run bf16 at all is a one-line error."""
+    if runner in AUTO_RUNNERS:
+        with_bf16, without = AUTO_RUNNERS[runner]
+        return with_bf16 if native_bf16() else without
+    if runner not in RUNNERS:
+        raise UserError(f"centernet: runner must be one of {', '.join(RUNNER_NAMES)}, not {runner!r}")
+    if RUNNERS[runner][0] == "bf16" and not bf16_convolutions():
+        raise UserError(f"centernet: runner {runner!r} needs bfloat16 convolutions (AMX, AVX512-BF16 or "
+                        f"AVX512-BW/VL/DQ), which this CPU ({torch.backends.cpu.get_cpu_capability()}) lacks: "
+                        f"use 'auto-320' or a 'fast' runner")
+    return runner
+
+
 def query_thresholds(labels: list[str] | tuple[str, ...], runner: str = "reference") -> dict[int, float]:
     """COCO channel -> readout threshold for the labels that are COCO labels (others are ignored)."""
     own = QUERY_THRESHOLDS.get(runner, QUERY_THRESHOLDS["reference"])
@@ -169,12 +190,11 @@ class CenterNetDetector:
                  fit: str = "letterbox", runner: str = "reference") -> None:
         if fit not in ("letterbox", "stretch"):
             raise ValueError(f"centernet: fit must be 'letterbox' or 'stretch', not {fit!r}")
-        if runner not in RUNNERS:
-            raise ValueError(f"centernet: runner must be one of {', '.join(RUNNERS)}, not {runner!r}")
+        runner = resolve_runner(runner)
         if threads:
             torch.set_num_threads(threads)
         variant, self.size = RUNNERS[runner]
-        self.runner = runner
+        self.runner = runner  # resolved: never an AUTO_RUNNERS name
         self.model = load_centernet(root, self.size, variant)
         self.threshold = threshold
         self.fit = fit

@@ -32,7 +32,9 @@ class DetectParams(StageParams):
     semantic: SemanticParams = SemanticParams()
     match_threshold: float = Field(default=0.6, ge=0, le=1)
     masks: bool = True  # box-prompted depth masks (the MobileSAM stand-in); false: the whole box
-    runner: Literal["reference", "fast", "bf16", "fast-384", "bf16-384", "bf16-320"] = "reference"  # centernet.RUNNERS
+    # centernet.RUNNER_NAMES; 'auto-320': bf16-320 where the CPU has native bf16, else fast-320
+    runner: Literal["reference", "fast", "bf16", "fast-384", "bf16-384", "fast-320", "bf16-320",
+                    "auto-320"] = "reference"
 
 
 def make_detector(p: DetectParams, threads: int = 1) -> Detector:
@@ -73,7 +75,10 @@ class DetectStage(Stage):
 
                 model_dir(params.owlv2_dir)
             elif params.backend == "centernet":
+                from stages.detect.centernet import resolve_runner
+
                 centernet_model_json()
+                resolve_runner(params.runner)  # a bf16 runner on a CPU without bf16 convolutions
         except UserError as exc:
             raise ValueError(str(exc)) from None
 
@@ -84,6 +89,7 @@ class DetectStage(Stage):
         if self.detector.name != "owlv2":  # the label matcher's model loads now, not on the clock
             default_embedder()(list(self.detector.vocabulary))
         if self.detector.name == "centernet":  # the first run of a graph costs seconds: not on the clock
+            ctx.log.info("centernet runner %s (asked for %s)", self.detector.runner, self.p.runner)
             self.detector.detect(FrameInput(np.zeros((ctx.dims["H"], ctx.dims["W"], 3), np.uint8)))
         self.episode: int | None = None
         self.target_labels: tuple[str, ...] = ()

@@ -10,8 +10,10 @@ import pytest
 import torch
 
 from pipeline.errors import UserError
-from stages.detect.centernet import RUNNERS, CenterNetDetector
+from stages.detect import centernet
+from stages.detect.centernet import RUNNER_NAMES, RUNNERS, CenterNetDetector, resolve_runner
 from stages.detect.centernet_model import DETECTIONS, KEYPOINTS, WH, load_centernet
+from stages.detect.cpu_bf16 import bf16_convolutions
 from stages.detect.reference_check import fixture_errors
 from stages.detect.tfjs import GraphModel
 
@@ -21,6 +23,8 @@ WH_TOL = 2.5e-3  # as the reference runner (see test_graph: accumulation order, 
 # 0.96 px on boxes of the detections TF.js scores >= 0.25 (bench.detector_variants); bounded at 2x that.
 BF16_SCORE_TOL = 0.07
 BF16_BOX_TOL = 2.0
+# oneDNN refuses bf16 convolutions on an AVX2-only CPU (one of the machines this project runs on)
+needs_bf16 = pytest.mark.skipif(not bf16_convolutions(), reason="this CPU cannot run bfloat16 convolutions")
 
 
 @pytest.fixture(scope="module")
@@ -33,6 +37,8 @@ def fast() -> GraphModel:
 
 @pytest.fixture(scope="module")
 def bf16() -> GraphModel:
+    if not bf16_convolutions():
+        pytest.skip("this CPU cannot run bfloat16 convolutions")
     try:
         return load_centernet(variant="bf16")
     except UserError as exc:
@@ -71,11 +77,28 @@ def test_bf16_heads_are_float32(bf16: GraphModel, fixtures: dict) -> None:
 
 
 def test_runner_presets_pick_the_variant_and_input() -> None:
-    det = CenterNetDetector(runner="bf16-384")
-    assert (det.model.variant, det.size) == ("bf16", 384) and RUNNERS["bf16-384"] == ("bf16", 384)
+    det = CenterNetDetector(runner="fast-384")
+    assert (det.model.variant, det.size) == ("fast", 384) and RUNNERS["bf16-384"] == ("bf16", 384)
     assert CenterNetDetector().model.variant == "reference"
-    with pytest.raises(ValueError, match="runner must be one of"):
+    with pytest.raises(UserError, match=r"runner must be one of .*auto-320, not 'int4'"):
         CenterNetDetector(runner="int4")
+
+
+@pytest.mark.parametrize(("native", "convs", "expected"), [(True, True, "bf16-320"), (False, True, "fast-320"),
+                                                            (False, False, "fast-320")])
+def test_auto_runner_takes_bf16_only_where_the_cpu_has_it_natively(monkeypatch: pytest.MonkeyPatch, native: bool,
+                                                                   convs: bool, expected: str) -> None:
+    monkeypatch.setattr(centernet, "native_bf16", lambda: native)
+    monkeypatch.setattr(centernet, "bf16_convolutions", lambda: convs)
+    assert resolve_runner("auto-320") == expected
+    assert resolve_runner("fast") == "fast"
+
+
+def test_a_bf16_runner_without_bf16_convolutions_is_one_line(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(centernet, "bf16_convolutions", lambda: False)
+    with pytest.raises(UserError, match=r"runner 'bf16-320' needs bfloat16 convolutions .* use 'auto-320'") as exc:
+        resolve_runner("bf16-320")
+    assert "\n" not in str(exc.value)
 
 
 # ---------------------------------------------------------------- the rewrites on a synthetic block
@@ -122,7 +145,7 @@ def _block(variant: str) -> GraphModel:
     return GraphModel.from_spec(spec, data, "block.json", variant)
 
 
-def test_rewrites_keep_the_block_exact_in_float32_and_close_in_bfloat16() -> None:
+def test_rewrites_keep_the_block_exact_in_float32() -> None:
     x = np.random.default_rng(8).normal(size=(1, 9, 9, 4)).astype(np.float32) * 2
     ref = _block("reference").run({"x": x}, ["out", "r"])
     fast = _block("fast")
@@ -131,6 +154,12 @@ def test_rewrites_keep_the_block_exact_in_float32_and_close_in_bfloat16() -> Non
     assert {"p", "hs/mul", "hs/add", "hs/relu6"} <= fast._fused and "e" not in fast._fused
     np.testing.assert_allclose(got["r"], ref["r"], rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(got["out"], ref["out"], rtol=1e-5, atol=1e-6)
+
+
+@needs_bf16
+def test_rewrites_keep_the_block_close_in_bfloat16() -> None:
+    x = np.random.default_rng(8).normal(size=(1, 9, 9, 4)).astype(np.float32) * 2
+    ref = _block("reference").run({"x": x}, ["out", "r"])
     bf16 = _block("bf16")
     assert {"e", "p"} <= bf16._fused  # bfloat16: the expand conv also runs inside the hard-swish
     low = bf16.run({"x": x}, ["out", "r"])
@@ -153,7 +182,7 @@ def test_the_stage_param_offers_every_preset() -> None:
 
     from stages.detect.stage import DetectParams
 
-    assert set(get_args(DetectParams.model_fields["runner"].annotation)) == set(RUNNERS)
+    assert set(get_args(DetectParams.model_fields["runner"].annotation)) == set(RUNNER_NAMES)
     assert DetectParams(runner="bf16-384").runner == "bf16-384"
     with pytest.raises(ValueError, match="runner"):
         DetectParams(runner="int8")
