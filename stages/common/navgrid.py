@@ -113,18 +113,39 @@ class NavGrid:
 
     def shortest_polyline(self, field: np.ndarray, start: tuple[float, float],
                           clearance: float = 0.02) -> list[tuple[float, float]]:
-        """The descent path pulled taut: each point joined to the farthest later point in sight (the
-        segment widened by `clearance` on free cells), so the result is the straight segments a
-        robot would drive, not a staircase of cells."""
+        """The descent path pulled taut: from each corner, the path is followed as far as it stays
+        in sight (the segment widened by `clearance` on free cells), so the result is the straight
+        segments a robot would drive, not a staircase of cells.
+
+        How far is found by doubling the step along the path, then bisecting: O(log n) sight checks
+        per corner. (Scanning back from the end for the farthest point in sight, as before, made
+        O(n) checks per corner: measured 1-5 s on long winding paths in a 30-episode run, and 400 s
+        on a synthetic serpentine, long enough for the supervisor to take the stage as hung.)
+        Every segment returned was checked, whatever the sight line does between the probes.
+        """
         cells = self.path(field, start)
         if len(cells) < 3:
             return cells
+        last = len(cells) - 1
         out = [cells[0]]
         i = 0
-        while i < len(cells) - 1:
-            j = len(cells) - 1
-            while j > i + 1 and not self.line_of_sight(cells[i], cells[j], clearance):
-                j -= 1
-            out.append(cells[j])
-            i = j
+        while i < last:
+            if self.line_of_sight(cells[i], cells[last], clearance):
+                out.append(cells[last])
+                break
+            seen, step = i + 1, 1  # the next cell is taken in any case: neighbours on the descent
+            blocked = last
+            while seen + step < last:
+                if not self.line_of_sight(cells[i], cells[seen + step], clearance):
+                    blocked = seen + step
+                    break
+                seen, step = seen + step, step * 2
+            while blocked - seen > 1:
+                mid = (seen + blocked) // 2
+                if self.line_of_sight(cells[i], cells[mid], clearance):
+                    seen = mid
+                else:
+                    blocked = mid
+            out.append(cells[seen])
+            i = seen
         return out

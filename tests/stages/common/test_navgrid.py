@@ -1,11 +1,14 @@
-"""Geodesic distances on the navigability grid, against hand-computed cases."""
+"""Geodesic distances and taut paths on the navigability grid, against hand-computed cases."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
+import pytest
 
+from stages.common.navgrid import NavGrid
 from tests.stages.sim.grids import open_room, wall_with_door
 
 
@@ -34,3 +37,29 @@ def test_unreachable_is_inf_and_path_descends() -> None:
     path = g.path(field, (0.5, 0.5))
     assert path[0] == (0.5, 0.5)
     assert math.hypot(path[-1][0] - 3.5, path[-1][1] - 0.5) < 0.05
+
+
+def serpentine(n: int = 400, resolution: float = 0.05) -> NavGrid:
+    """A square of corridors, each wall open at alternate ends: a long winding path."""
+    free = np.ones((n, n), bool)
+    for k, r in enumerate(range(40, n - 20, 40)):
+        free[r:r + 4, :] = False
+        free[r:r + 4, :30] = bool(k % 2)
+        free[r:r + 4, -30:] = not k % 2
+    return NavGrid(free, origin=(0.0, 0.0), resolution=resolution)
+
+
+def test_a_winding_path_is_pulled_taut_with_few_sight_checks(monkeypatch: pytest.MonkeyPatch) -> None:
+    g = serpentine()
+    goal, start = (1.0, 1.0), (19.0, 19.0)
+    field = g.distance_field([goal])
+    calls = []
+    sight = g.line_of_sight
+    monkeypatch.setattr(g, "line_of_sight", lambda a, b, c=0.02: calls.append(1) or sight(a, b, c))
+    poly = g.shortest_polyline(field, start)
+    cells = g.path(field, start)
+    assert len(cells) > 3000 and poly[0] == start and poly[-1] == cells[-1]
+    assert 9 * 2 <= len(poly) - 1 <= 40, len(poly)  # 9 walls: about two corners each, not a staircase
+    assert all(sight(a, b, 0.02) for a, b in itertools.pairwise(poly))
+    # the old farthest-first scan made O(n) checks per corner (millions here): log n per corner now
+    assert len(calls) < 30 * len(poly), len(calls)
