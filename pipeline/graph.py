@@ -59,6 +59,9 @@ class RestartDecl(Strict):
     policy: Literal["never", "on-failure", "always"] = "never"
     max: int = Field(default=3, ge=0)
     backoff_s: float = Field(default=0.5, ge=0)
+    # once the stage has failed for good (no restart left): the others go on, or the run stops
+    # (its figures would describe a pipeline without the stage; what was measured is still written)
+    on_give_up: Literal["continue", "stop"] = "continue"
 
 
 class StageDecl(Strict):

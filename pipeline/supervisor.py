@@ -104,6 +104,7 @@ class Supervisor:
         self.channels: dict[str, Channel] = {}
         self.server: ControlServer | None = None
         self.stop_reason: str | None = None
+        self.gave_up: str | None = None  # the stage whose failure stopped the run (restart.on_give_up)
         self.t0_ns = 0
         self.cpu0 = 0.0
         self.wall0 = 0.0
@@ -282,6 +283,9 @@ class Supervisor:
         else:
             why = status.get("error") or f"exit code {code}"
             st.ended = f"failed ({why})" if failed else "stopped"
+            if failed and policy.on_give_up == "stop":
+                self.gave_up = self.gave_up or st.name
+                self.stop_reason = f"stage {st.name} failed for good after {st.restarts} restarts: {why}"
 
     def _check_heartbeat(self, inst: Instance, decl: StageDecl) -> None:
         status = inst.last_status()
@@ -462,7 +466,7 @@ class Supervisor:
         summary = {**merge_results(self.run_dir), "graph": self.graph_file, "mode": self.graph.clock,
                    "duration_s": round(wall_s, 3),
                    "startup_s": round(self.startup_s, 3) if self.startup_s is not None else None,
-                   "stop_reason": self.stop_reason, "user_error": self.user_error,
+                   "stop_reason": self.stop_reason, "user_error": self.user_error, "gave_up": self.gave_up,
                    "supervisor_cpu_pct": round(100 * cpu_s / wall_s, 3) if wall_s > 0 else None,
                    "stages": {n: {"impl": st.impl, "restarts": st.restarts, "ended": st.ended}
                               for n, st in self.stages.items()}}

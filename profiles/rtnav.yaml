@@ -1,5 +1,5 @@
 # The RTNav agent in the embedded simulator, one process per stage, sized for this 2-core machine:
-# the world steps at 30 Hz and renders 320x240 RGB-D at 5 Hz; CenterNet (1 thread) detects on the
+# the world steps at 30 Hz and renders 320x240 RGB-D at 10 Hz; CenterNet (1 thread) detects on the
 # newest frame when free; the mapper folds every frame and detection; the planner decides at 10 Hz
 # and asks the VLM (Gemma 3 270M in process, text only) without waiting for it; the path stage plans
 # by fast marching when needed (checked on every state), and nav follows its newest path on every state (30 Hz).
@@ -23,7 +23,7 @@ stages:
   sim:
     writes: [state, obs, truth]
     params: {agent: rtnav, cmd_timeout_s: 0.5}
-    restart: {policy: never}
+    restart: {policy: never, on_give_up: stop}  # the clock: nothing is measured without it
   detector:
     impl: stages.detect.stage:DetectStage
     trigger: obs
@@ -32,10 +32,10 @@ stages:
     reads: [obs, queries]
     writes: [detections]
     params: {backend: centernet, runner: auto-320}  # bf16-320 with native bf16, else fast-320
-    restart: {policy: on-failure, max: 3, backoff_s: 0.5}
+    restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
   mapper:
     params: {min_obstacle_height: 0.15}
-    restart: {policy: on-failure, max: 3, backoff_s: 0.5}
+    restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
   planner:
     impl: stages.planning.stage:PlannerStage
     rate_hz: 10
@@ -51,7 +51,7 @@ stages:
     # objects, all true, the lowest best-p_yes of a true object 0.63; no false candidate came up, so
     # 0.62 (the probe's) stays, just under it.
     params: {accept_p_yes: 0.62, reject_p_yes: 0.56, synonyms: false, vocabulary: coco}
-    restart: {policy: on-failure, max: 3, backoff_s: 0.5}
+    restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
   path:  # fast marching off the control loop: nav never waits for a plan (a long plan skips states)
     impl: stages.nav.path_stage:PathStage
     trigger: state
@@ -59,7 +59,7 @@ stages:
     threads: 1
     reads: [state, map, goal, nav_status]
     writes: [path]
-    restart: {policy: on-failure, max: 3, backoff_s: 0.2}
+    restart: {policy: on-failure, max: 3, backoff_s: 0.2, on_give_up: stop}
   nav:
     impl: stages.nav.stage:NavStage
     trigger: state
@@ -67,7 +67,7 @@ stages:
     threads: 1
     reads: [state, path, goal]
     writes: [cmd, nav_status]
-    restart: {policy: on-failure, max: 3, backoff_s: 0.2}
+    restart: {policy: on-failure, max: 3, backoff_s: 0.2, on_give_up: stop}
   vlm:
     impl: stages.vlm.stage:VlmStage
     rate_hz: 20
@@ -76,4 +76,4 @@ stages:
     reads: {requests: vlm_requests, truth: truth}
     writes: {answers: vlm_answers}
     params: {backend: local}
-    restart: {policy: on-failure, max: 3, backoff_s: 1.0}
+    restart: {policy: on-failure, max: 3, backoff_s: 1.0, on_give_up: continue}  # the planner falls back

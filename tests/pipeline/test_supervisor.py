@@ -102,6 +102,22 @@ def test_failing_stage_restarts_by_policy_then_ends_alone(tmp_path: Path, pipeli
     assert (p.run_dir / "logs" / "relay.0.log").read_text().count("Traceback") == 1
 
 
+def test_a_stage_the_graph_cannot_lose_stops_the_run_when_it_gives_up(tmp_path: Path,
+                                                                     pipelines: list[Pipeline]) -> None:
+    doc = toy_chain(camera_hz=30, detector_hz=5, work_ms=5)
+    doc["stages"]["relay"]["impl"] = "stages.toy:FailAfter"
+    doc["stages"]["relay"]["params"] = {"steps": 5}
+    doc["stages"]["relay"]["restart"] = {"policy": "on-failure", "max": 1, "backoff_s": 0.05, "on_give_up": "stop"}
+    p = Pipeline(tmp_path, doc, duration=30)
+    pipelines.append(p)
+    assert p.wait_exit() == 1, p.output
+    summary = json.loads((p.run_dir / "summary.json").read_text())
+    assert summary["gave_up"] == "relay" and summary["duration_s"] < 20, summary
+    assert summary["stop_reason"].startswith("stage relay failed for good after 1 restarts: RuntimeError")
+    assert "stage relay failed for good (restart.on_give_up: stop)" in p.output
+    assert (p.run_dir / "profile.json").exists()  # what was measured is written
+
+
 def test_swap_keeps_the_output_ordered_and_whole(tmp_path: Path, pipelines: list[Pipeline]) -> None:
     p = Pipeline(tmp_path, toy_chain(camera_hz=30, detector_hz=5, work_ms=5), duration=None)
     pipelines.append(p)
