@@ -129,7 +129,8 @@ class NavStatusMeta(EpisodeTag):
     """Navigation's report on the goal it follows."""
 
     goal_id: int
-    state: Literal["idle", "planning", "following", "arrived", "unreachable", "recovering", "spinning", "stopped"]
+    state: Literal["idle", "planning", "following", "arrived", "unreachable", "recovering", "escaping", "spinning",
+                   "stopped"]
     remaining_m: float = 0.0
     replans: int = 0
     bump_count: int = 0  # collisions with what the map did not show, this episode

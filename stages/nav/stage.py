@@ -5,7 +5,9 @@ path stage (`path_stage.py`, its own process and rate) planned to it, by the pat
 turns in place; `stop` sends the STOP action with the planner's reason; `idle` holds still. Nothing
 here waits for fast marching: until a path to a new goal arrives the robot holds still
 (`planning`). A collision is remembered where it happened and reported on `nav_status`, which the
-path stage plans around and the planner reads to choose its next goal.
+path stage plans around and the planner reads to choose its next goal. A robot pinned where the
+map shows free space (collided states in a row that went nowhere) probes headings off it
+(`escape.py`, status `escaping`) before the follower takes over again.
 
 `mode: discrete` drives the same goals with discrete actions instead (`discrete.py`: MoveForward,
 TurnLeft, TurnRight), as the synchronous baselines do: one action per state, sent only once the
@@ -28,6 +30,7 @@ from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext, StageParam
 from stages.common import messages as m
 from stages.common.robot import Command, Pose
 from stages.nav.discrete import DiscreteConfig, next_action
+from stages.nav.escape import Escape
 from stages.nav.follower import FollowerConfig, track
 from stages.nav.path_stage import BUMPS_USED
 
@@ -54,6 +57,7 @@ class NavStage(Stage):
         self.bumps: list[tuple[float, float]] = []  # where the robot ran into what the map did not show
         self.episode: int | None = None
         self.sent_step = -1  # discrete: the state step of the last action sent
+        self.escape = Escape()  # pinned against what the map does not show: probe headings off it
 
     def _config(self, limits: m.LimitsMeta) -> FollowerConfig:
         p = self.p
@@ -70,6 +74,7 @@ class NavStage(Stage):
         pose = Pose(x, z, yaw, pitch)
         if s.index != self.episode:
             self.episode, self.bumps, self.sent_step = s.index, [], -1
+            self.escape.reset()
         discrete = self.p.mode == "discrete"
         if discrete and (s.acting or s.cmd_step < self.sent_step or s.step <= self.sent_step):
             return None  # the last action is not applied and done yet, or this state was answered
@@ -109,10 +114,16 @@ class NavStage(Stage):
                     action = None if at_goal else action
                 else:
                     t = track(pose, points, self._config(s.limits), bumped=now_s < self.recover_until)
+                    escape = None if t.arrived or at_goal else self.escape.update(
+                        pose, s.collided, s.limits.v_max, s.limits.w_max)
                     if t.arrived or at_goal:
                         status = "arrived"
+                    elif escape is not None:
+                        cmd, status, remaining = escape, "escaping", t.remaining_m
                     else:
                         cmd, status, remaining = t.command, "following", t.remaining_m
+        if status not in ("following", "escaping"):
+            self.escape.reset()  # an escape is for the path being followed, never carried over
         tag = {"index": s.index, "episode": s.episode}
         out: Outputs = {"nav_status": Out({}, m.NavStatusMeta(
             **tag, goal_id=goal.id if goal else -1, state=status, remaining_m=round(remaining, 3),
