@@ -18,7 +18,7 @@ decide. The phases of an episode:
   within 3 m;
 - approach: the accepted target's goal point; stop within `stop_radius_m` of it, or when stalled
   near it; no path to it, or no progress towards it (< 0.15 m in 20 s, farther than the stall
-  radius), gives it up and explores on;
+  radius), gives it up and explores on (it gets one more approach once nothing is left to explore);
 - watchdogs: no progress (< 0.15 m in 20 s) and oscillation (`oscillation.py`: 6 of the last 8
   turns are left/right flips, for 5 s, going nowhere) ban the frontier; no frontier for 5 s spins again
   and lifts the bans (the paper clears the explored area), and a second time with none means the
@@ -252,7 +252,8 @@ class RtnavPolicy:
             self.no_frontier_since = self.no_frontier_since if self.no_frontier_since is not None else view.now_s
             if view.now_s - self.no_frontier_since >= cfg.no_frontier_s:
                 if self.spins >= 2:
-                    self._stop(view, records, "explored", "no reachable frontier left after spinning again")
+                    if not self._retry_target(view, records):
+                        self._stop(view, records, "explored", "no reachable frontier left after spinning again")
                 else:
                     self.spins += 1
                     self.phase, self.spun, self.last_yaw = "spin", 0.0, view.pose[2]
@@ -428,10 +429,30 @@ class RtnavPolicy:
                         why: str) -> None:
         """No way to the target (nav says so, or the robot got nowhere for a while): back to exploring,
         the object counted out as if rejected three times."""
-        self._verdict(obj.id)["rejections"] = self.cfg.blacklist_after
+        v = self._verdict(obj.id)
+        v["given_up"], v["was_provisional"] = v["rejections"], self.target_provisional
+        v["rejections"] = self.cfg.blacklist_after
         self._record(records, view, kind, why, object=obj.id)
         self.target, self.phase, self.frontier = None, "explore", None
         self.progress_anchor = (view.now_s, view.pose[:2])
+
+    def _retry_target(self, view: View, records: list[dict[str, Any]]) -> bool:
+        """Nothing left to explore: the nearest accepted target that was given up (no path then, or
+        no progress) gets one more approach, on the map as it is now, before the episode ends."""
+        pos = view.pose[:2]
+        given_up = [o for o in self._candidates(view) if self._verdict(o.id).get("given_up") is not None
+                    and not self._verdict(o.id).get("retried")]
+        if not given_up:
+            return False
+        obj = min(given_up, key=lambda o: _dist(pos, o.goal))
+        v = self._verdict(obj.id)
+        v["retried"], v["rejections"] = True, v["given_up"]
+        self.target, self.target_provisional = obj, v["was_provisional"]
+        self.phase, self.frontier, self.no_frontier_since = "approach", None, None
+        self.progress_anchor, self.near_since = (view.now_s, pos), None
+        self._record(records, view, "retry_target", "explored: one more approach to a target given up",
+                     object=obj.id, label=obj.label)
+        return True
 
     def _stop(self, view: View, records: list[dict[str, Any]], reason: str, why: str) -> None:
         self._set_goal(view, "stop", reason)

@@ -218,3 +218,34 @@ def test_an_approach_that_gets_nowhere_gives_the_target_up() -> None:
     for k in range(1, 5):
         p.tick(view(t + 10 * k, pose=(0.0, -0.5 * k, 0.0), frontiers=[(5.0, 0.0)], objects=[couch]))
     assert p.phase == "approach" and p.target is not None
+
+
+def test_a_target_given_up_gets_one_more_approach_before_the_episode_ends_explored() -> None:
+    p = RtnavPolicy()
+    t = spun(p)
+    couch = obj(7, "couch", 0.0, -2.0)
+    (verify,) = p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[couch])).requests[-1:]
+    p.tick(view(t + 0.1, frontiers=[(5.0, 0.0)], objects=[couch], answers=[answer(verify.id, "verify", p_yes=0.97)]))
+    p.tick(view(t + 21, frontiers=[(5.0, 0.0)], objects=[couch]))  # no progress: given up
+    assert p.target is None and p.phase == "explore"
+
+    def run_out(t0: float) -> list[dict]:
+        """No frontier left: spin, then the end of exploring; the records on the way."""
+        out = []
+        for k in range(80):
+            d = p.tick(view(t0 + k * 0.5, pose=(0.0, 0.0, math.radians(30) * k), objects=[couch]))
+            out += d.records
+            if p.phase == "approach" or p.stopped:
+                break
+        return out
+
+    records = run_out(t + 22)
+    assert [r["kind"] for r in records if r["kind"] in ("retry_target", "stop")] == ["retry_target"]
+    assert p.phase == "approach" and p.target.id == 7 and not p.stopped
+    t = records[-1]["t"]
+    d = p.tick(view(t + 0.1, objects=[couch]))
+    assert d.goal.kind == "point" and (d.goal.x, d.goal.z) == (0.0, -2.0)
+    p.tick(view(t + 21, objects=[couch]))  # stuck again: given up for good
+    assert p.target is None
+    records = run_out(t + 22)
+    assert p.stopped and p.goal.reason == "explored" and not any(r["kind"] == "retry_target" for r in records)
