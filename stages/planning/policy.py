@@ -53,7 +53,7 @@ class PolicyConfig:
     ban_after: int = 2  # failures of a frontier within ban_radius_m
     ban_radius_m: float = 1.0
     heading_weight: float = 1.5
-    stop_radius_m: float = 0.8  # from the target's goal point (its surface): view points lie within 1 m
+    stop_radius_m: float = 0.5  # from the target's goal point (its surface): view points lie within 1 m of the object
     stall_radius_m: float = 1.2
     stall_s: float = 5.0
     progress_m: float = 0.15

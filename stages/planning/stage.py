@@ -22,7 +22,7 @@ from stages.planning.synonyms import VocabularyRanker, vocabulary_of
 class PlannerParams(StageParams):
     accept_p_yes: float = Field(default=0.9, ge=0, le=1)  # the paper's 0.90 suits a large VLM
     reject_p_yes: float = Field(default=0.5, ge=0, le=1)
-    stop_radius_m: float = Field(default=0.8, gt=0)
+    stop_radius_m: float = Field(default=0.5, gt=0)  # goal points measured up to ~0.5 m off (README)
     max_choices: int = Field(default=8, ge=2)
     verify_deadline_s: float = Field(default=8.0, gt=0)
     choose_deadline_s: float = Field(default=4.0, gt=0)
