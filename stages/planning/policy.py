@@ -16,8 +16,7 @@ decide. The phases of an episode:
   confirmed; accepted above the backend's threshold, rejected (confidently, p_yes <= 0.5) three
   times means blacklisted; a target accepted from 3 m or more is provisional until verified again
   within 3 m;
-- approach: the accepted target's goal point (dropped if the object graph relabels it as something
-  else); stop within `stop_radius_m` of it, or when stalled
+- approach: the accepted target's goal point; stop within `stop_radius_m` of it, or when stalled
   near it; no path to it, or no progress towards it (< 0.15 m in 20 s, farther than the stall
   radius), gives it up and explores on (it gets one more approach once nothing is left to explore);
 - watchdogs: no progress (< 0.15 m in 20 s) and oscillation (`oscillation.py`: 6 of the last 8
@@ -395,10 +394,8 @@ class RtnavPolicy:
     def _approach(self, view: View, requests: list[Request], records: list[dict[str, Any]]) -> None:
         assert self.target is not None
         cur = next((o for o in view.objects if o.id == self.target.id), None)
-        if cur is None or cur.blacklisted or cur.goal is None or cur.label not in view.target_labels:
-            why = ("the target left the object graph" if cur is None or cur.blacklisted or cur.goal is None
-                   else f"the target is labelled {cur.label} now")  # its votes moved: not a candidate any more
-            self._record(records, view, "target_lost", why, object=self.target.id)
+        if cur is None or cur.blacklisted or cur.goal is None:
+            self._record(records, view, "target_lost", "the target left the object graph", object=self.target.id)
             self.target, self.phase, self.frontier = None, "explore", None
             return
         self.target = cur

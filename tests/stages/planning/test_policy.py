@@ -249,17 +249,3 @@ def test_a_target_given_up_gets_one_more_approach_before_the_episode_ends_explor
     assert p.target is None
     records = run_out(t + 22)
     assert p.stopped and p.goal.reason == "explored" and not any(r["kind"] == "retry_target" for r in records)
-
-
-def test_a_target_whose_label_moves_to_another_is_dropped() -> None:
-    """Measured in val_mini 0-1: a `bed` accepted from 5.5 m became a `chair` as votes came in; the
-    approach went on, never rechecked (not a candidate any more) nor stopped, until the timeout."""
-    p = RtnavPolicy()
-    t = spun(p)
-    couch = obj(7, "couch", 0.0, -5.0)
-    (verify,) = p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[couch])).requests[-1:]
-    p.tick(view(t + 0.1, frontiers=[(5.0, 0.0)], objects=[couch], answers=[answer(verify.id, "verify", p_yes=0.97)]))
-    assert p.phase == "approach" and p.target_provisional
-    d = p.tick(view(t + 1, pose=(0.0, -3.5, 0.0), frontiers=[(5.0, 0.0)], objects=[obj(7, "chair", 0.0, -5.0)]))
-    assert p.target is None and p.phase == "explore"
-    assert [r["reason"] for r in d.records if r["kind"] == "target_lost"] == ["the target is labelled chair now"]
