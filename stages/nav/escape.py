@@ -36,7 +36,7 @@ class Escape:
 
     def __init__(self, cfg: EscapeConfig = EscapeConfig()) -> None:
         self.cfg = cfg
-        self.escapes = 0  # escapes begun (for the nav status)
+        self.escapes = 0  # escapes begun over the stage's life
         self.reset()
 
     def reset(self) -> None:

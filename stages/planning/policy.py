@@ -430,7 +430,7 @@ class RtnavPolicy:
         """No way to the target (nav says so, or the robot got nowhere for a while): back to exploring,
         the object counted out as if rejected three times."""
         v = self._verdict(obj.id)
-        v["given_up"], v["was_provisional"] = v["rejections"], self.target_provisional
+        v["rejections_before_give_up"], v["was_provisional"] = v["rejections"], self.target_provisional
         v["rejections"] = self.cfg.blacklist_after
         self._record(records, view, kind, why, object=obj.id)
         self.target, self.phase, self.frontier = None, "explore", None
@@ -440,13 +440,13 @@ class RtnavPolicy:
         """Nothing left to explore: the nearest accepted target that was given up (no path then, or
         no progress) gets one more approach, on the map as it is now, before the episode ends."""
         pos = view.pose[:2]
-        given_up = [o for o in self._candidates(view) if self._verdict(o.id).get("given_up") is not None
+        given_up = [o for o in self._candidates(view) if "rejections_before_give_up" in self._verdict(o.id)
                     and not self._verdict(o.id).get("retried")]
         if not given_up:
             return False
         obj = min(given_up, key=lambda o: _dist(pos, o.goal))
         v = self._verdict(obj.id)
-        v["retried"], v["rejections"] = True, v["given_up"]
+        v["retried"], v["rejections"] = True, v["rejections_before_give_up"]
         self.target, self.target_provisional = obj, v["was_provisional"]
         self.phase, self.frontier, self.no_frontier_since = "approach", None, None
         self.progress_anchor, self.near_since = (view.now_s, pos), None
