@@ -1,9 +1,10 @@
 """Perception benchmark: detector speed and accuracy on simulator renders, masks, maps, frontiers.
 
-    python -m bench.perception [--json] [--quick]
+    python -m bench.perception [--json] [--quick] [--shading flat|lit|both] [--runner R]
 
 - detector: CenterNet ms per frame at its 512x512 input, 1 and 2 torch threads (median);
-- recall/precision per category of CenterNet on a fixed, seeded set of 320x240 renders
+- recall/precision per category of CenterNet (`--runner`, default the 512 px reference; the
+  graphs run auto-320) on a fixed, seeded set of 320x240 renders
   (bench.perception_set, scenes 101-108, never used for tuning), a hit being IoU >= 0.5 with an
   object covering >= 2% of the image; detector labels are mapped to categories by the same MiniLM
   matching the agent uses; two readouts: `topk` (the graph's top-k at the threshold, 0.25) and
@@ -37,7 +38,7 @@ from bench.perception_set import CategoryScore, render_set, score
 from bench.stats import machine, table
 from pipeline.errors import UserError
 from stages.detect.base import Detections, FrameInput
-from stages.detect.centernet import COCO_LABELS, CenterNetDetector, query_readout, query_thresholds
+from stages.detect.centernet import COCO_LABELS, RUNNER_NAMES, CenterNetDetector, query_readout, query_thresholds
 from stages.detect.masks import box_mask, floor_pixels, mask_iou
 from stages.detect.reference_check import max_abs_err_vs_reference
 from stages.detect.vocab import match_labels
@@ -118,11 +119,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="fewer scenes and repetitions (a smoke run)")
     ap.add_argument("--shading", choices=("flat", "lit", "both"), default="both",
                     help="renders scored: the original flat shading, the lit one, or both side by side")
+    ap.add_argument("--runner", choices=RUNNER_NAMES, default="reference",
+                    help="the CenterNet runner scored on the renders (the graphs run auto-320); the timing, "
+                         "TF.js check and variants table are the same for every choice")
     args = ap.parse_args(argv)
     shadings = ("flat", "lit") if args.shading == "both" else (args.shading,)
     try:
         catalogue = load_catalogue()
         det = CenterNetDetector()
+        scored = det if args.runner == "reference" else CenterNetDetector(runner=args.runner)
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -140,23 +145,23 @@ def main(argv: list[str] | None = None) -> int:
     labels = label_map()
     stretch: dict[str, CategoryScore] = {}
     if "flat" in shadings:
-        det.fit = "stretch"
+        scored.fit = "stretch"
         stretch = {c: CategoryScore() for c in CATEGORIES}
         for s in sets["flat"]:
-            d = as_categories(det.detect(FrameInput(s.frame.rgb)), labels)
+            d = as_categories(scored.detect(FrameInput(s.frame.rgb)), labels)
             for c in CATEGORIES:
                 score(d, s.truth, c, stretch[c])
-        det.fit = "letterbox"
+        scored.fit = "letterbox"
     for sh in shadings:
-        by_readout = score_readouts(det, sets[sh], labels)
+        by_readout = score_readouts(scored, sets[sh], labels)
         for readout in READOUTS:
             tail = suffix(sh, readout)
             recalls, precisions = [], []
             for c in CATEGORIES:
                 sc = by_readout[readout][c]
                 coco = [lab for lab, cat in labels.items() if cat == c]
-                thr = det.threshold if readout == "topk" else {
-                    COCO_LABELS[k]: v for k, v in query_thresholds(coco, det.runner).items()}
+                thr = scored.threshold if readout == "topk" else {
+                    COCO_LABELS[k]: v for k, v in query_thresholds(coco, scored.runner).items()}
                 common = {"category": c, "shading": sh, "readout": readout, "threshold": thr, "objects": sc.truths}
                 r = {"name": f"recall.{c}{tail}", "value": sc.recall, **common}
                 p = {"name": f"precision.{c}{tail}", "value": sc.precision, "detections": sc.true_pos + sc.false_pos,
@@ -183,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
                     "p95_ms": float(np.percentile(fr, 95))})
     results.append({"name": "runner_vs_tfjs", "max_abs_err": max_abs_err_vs_reference(det.model)})
     results.extend(variant_results(frames, samples[:6] if args.quick else samples, labels, CATEGORIES))
-    extra = {"renders": len(samples), "render_size": "320x240", "label_map": labels}
+    extra = {"renders": len(samples), "render_size": "320x240", "label_map": labels, "scored_runner": scored.runner}
     if args.json:
         clean = [{k: (None if isinstance(v, float) and v != v else v) for k, v in r.items()} for r in results]
         print(json.dumps({"bench": "perception", "machine": machine(), "results": clean, **extra}, indent=1))
@@ -218,8 +223,8 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         for key, _, _ in cols:
             r.setdefault(key, float("nan"))
-    print(f"\ncenternet, recall (R) and precision (P): top-k at threshold {det.threshold}, query at each "
-          "category's own thresholds (IoU >= 0.5, objects covering >= 2%):")
+    print(f"\ncenternet runner {scored.runner}, recall (R) and precision (P): top-k at threshold "
+          f"{scored.threshold}, query at each category's own thresholds (IoU >= 0.5, objects covering >= 2%):")
     print(table(rows, cols))
     print()
     print(table([r for r in results if r["name"] in ("map_update", "frontiers")],

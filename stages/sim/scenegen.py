@@ -4,6 +4,8 @@ The footprint is split recursively (a binary space partition) into 3 to 8 rooms;
 gets one doorway, so all rooms connect. Rooms are typed by size (the largest is the living room,
 the smallest the bathroom), then furnished from the catalogue: beds in bedrooms, toilets in
 bathrooms, couches and TVs in living rooms, chairs at tables, plants anywhere, plus distractors.
+Pieces against a wall face the room; TVs stand on a cabinet (or hang, if the model is a wall
+TV), and wall-mounted models hang at the catalogue's elevation.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ ROOM_PRIORS: dict[str, list[tuple[str, int, int]]] = {
 KIND_ORDER = ["kitchen", "bedroom", "dining room", "office", "bedroom", "hallway"]
 FLOORS = {"bathroom": (200, 205, 210), "kitchen": (170, 160, 150), "default": (150, 110, 75)}
 WALL_COLORS = [(235, 230, 220), (220, 225, 215), (210, 220, 230), (240, 225, 205), (225, 215, 225)]
+TV_STAND_WORDS = ("television", "chest", "dresser", "lower cabinet")
 MAX_SIZE = {"table": 2.2, "couch": 2.6, "bed": 2.3, "cabinet": 2.0}  # keep furniture to apartment scale
 
 
@@ -109,15 +112,15 @@ def _fits(rect: tuple[float, float, float, float], fp: tuple[float, float, float
 
 def _place(rng: np.random.Generator, room: Room, model: Model, taken: list, doors: list,
            against_wall: bool) -> tuple[float, float, float] | None:
-    """(x, z, yaw) for the model in the room, backed against a wall or free-standing; None if no fit."""
+    """(x, z, yaw) for the model in the room: backed against a wall with its front (+z) to the room,
+    or free-standing at any right angle; None if no fit."""
     x0, z0, x1, z1 = room.rect
     w, _, d = model.size_m
     for _ in range(40):
-        k = int(rng.integers(4))
-        yaw = k * math.pi / 2
-        fw, fd = (w, d) if k % 2 == 0 else (d, w)
         if against_wall:
-            side = int(rng.integers(4))
+            side = int(rng.integers(4))  # the wall at z0, z1, x0, x1
+            k = (0, 2, 1, 3)[side]  # the yaw that turns +z away from that wall
+            fw, fd = (w, d) if k % 2 == 0 else (d, w)
             if side == 0:
                 x, z = rng.uniform(x0 + fw / 2, max(x0 + fw / 2, x1 - fw / 2)), z0 + fd / 2 + 0.02
             elif side == 1:
@@ -127,12 +130,26 @@ def _place(rng: np.random.Generator, room: Room, model: Model, taken: list, door
             else:
                 x, z = x1 - fw / 2 - 0.02, rng.uniform(z0 + fd / 2, max(z0 + fd / 2, z1 - fd / 2))
         else:
+            k = int(rng.integers(4))
+            fw, fd = (w, d) if k % 2 == 0 else (d, w)
             x, z = rng.uniform(x0 + 1.0, x1 - 1.0), rng.uniform(z0 + 1.0, z1 - 1.0)
         fp = (x - fw / 2, z - fd / 2, x + fw / 2, z + fd / 2)
         if _fits(room.rect, fp, taken, doors):
             taken.append(fp)
-            return float(x), float(z), float(yaw)
+            return float(x), float(z), float(k * math.pi / 2)
     return None
+
+
+def _stands_for(tv: Model, cabinets: list[Model]) -> list[Model]:
+    """Cabinets a TV can stand on: a TV cabinet, a chest, a dresser or a low cabinet, wider and
+    deeper than the TV, whose top (or the niche of a TV cabinet) is at 0.4-0.9 m, so the screen is
+    near a robot camera's height as in a home."""
+    def named(c: Model) -> bool:
+        name = c.name.lower()
+        return any(w in name for w in TV_STAND_WORDS) and not any(w in name for w in ("freezer", "corner"))
+
+    return [c for c in cabinets if named(c) and c.elevation_m == 0 and c.size_m[0] >= tv.size_m[0] + 0.1
+            and c.size_m[2] >= tv.size_m[2] and 0.4 <= (c.top_m or c.size_m[1]) <= 0.9]
 
 
 def generate_scene(seed: int, catalogue: list[Model], n_rooms: int | None = None) -> Scene:
@@ -166,12 +183,21 @@ def generate_scene(seed: int, catalogue: list[Model], n_rooms: int | None = None
             options = by_cat.get(cat, [])
             for _ in range(int(rng.integers(lo, hi + 1)) if options else 0):
                 model = options[int(rng.integers(len(options)))]
-                spot = _place(rng, room, model, taken, doors, against_wall=cat not in ("table",))
+                stands = _stands_for(model, by_cat.get("cabinet", [])) if cat == "tv" and not model.elevation_m else []
+                stand = stands[int(rng.integers(len(stands)))] if stands else None
+                spot = _place(rng, room, stand or model, taken, doors, against_wall=cat not in ("table",))
                 if spot is None:
                     continue
                 x, z, yaw = spot
-                b.add(transformed(load_model(model), x, z, yaw), next_id)
-                b.objects.append(SceneObject(next_id, cat, model.name, model.id, i, (x, 0.0, z), yaw, model.size_m))
+                y = min(model.elevation_m, WALL_H - model.size_m[1])  # wall-mounted pieces hang at theirs
+                if stand is not None:  # the TV on its stand, centred, facing the same way
+                    b.add(transformed(load_model(stand), x, z, yaw), next_id)
+                    b.objects.append(SceneObject(next_id, "cabinet", stand.name, stand.id, i, (x, 0.0, z), yaw,
+                                                 stand.size_m))
+                    next_id += 1
+                    y = stand.top_m or stand.size_m[1]
+                b.add(transformed(load_model(model), x, z, yaw, y), next_id)
+                b.objects.append(SceneObject(next_id, cat, model.name, model.id, i, (x, y, z), yaw, model.size_m))
                 next_id += 1
     _wall_meshes(walls, wall_color, b)
     return b.build(f"gen-{seed}", WALL_H)

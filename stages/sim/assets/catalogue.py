@@ -18,6 +18,7 @@ from stages.cache import cache_root
 
 PACKAGE = "sweethome3d-furniture"
 FURNITURE_DIR = "usr/share/sweethome3d/furniture"
+CATALOGUE_FILE = "catalogue-v2.json"  # v2: modelRotation, elevation, dropOnTopElevation
 
 # Our category -> words that put a model in it (checked on the lower-cased name, then tags), in order.
 CATEGORY_WORDS: list[tuple[str, tuple[str, ...]]] = [
@@ -52,6 +53,9 @@ class Model:
     creator: str
     licence: str  # CC0 or CC-BY
     licence_text: str
+    rotation: tuple[float, ...] | None = None  # modelRotation: 3x3 row-major, OBJ axes to y-up front +z
+    elevation_m: float = 0.0  # where the bottom sits (wall TVs, upper cabinets, wall lamps)
+    top_m: float | None = None  # dropOnTopElevation: where a piece put on it stands (None: its height)
 
 
 def cache_dir() -> Path:
@@ -106,10 +110,16 @@ def parse_library(path: Path) -> list[Model]:
             continue
         try:
             size = (float(p["width"]) / 100, float(p["height"]) / 100, float(p["depth"]) / 100)
+            rotation = tuple(float(x) for x in p["modelRotation"].split()) if "modelRotation" in p else None
+            elevation = float(p.get("elevation", 0)) / 100
+            top = float(p["dropOnTopElevation"]) / 100 if float(p.get("dropOnTopElevation", -1)) > 0 else None
         except (KeyError, ValueError):
             continue
+        if rotation is not None and len(rotation) != 9:
+            continue
         out.append(Model(p.get("id", f"{path.stem}#{idx}"), p.get("name", ""), cat, p.get("category", ""),
-                         path.name, p["model"].lstrip("/"), size, p.get("creator", "unknown"), licence, lic_text))
+                         path.name, p["model"].lstrip("/"), size, p.get("creator", "unknown"), licence, lic_text,
+                         rotation, elevation, top))
     return sorted(out, key=lambda m: m.id)
 
 
@@ -142,8 +152,10 @@ def write_attribution(models: list[Model], path: Path) -> None:
 def load_catalogue(root: Path | None = None) -> list[Model]:
     """The catalogue the install step built; a clear error if it has not run."""
     root = root or cache_dir()
-    path = root / "catalogue.json"
+    path = root / CATALOGUE_FILE
     if not path.exists():
         raise UserError(f"{path}: furniture catalogue missing; run `make assets` "
                         f"(python -m stages.sim.assets.fetch) to install {PACKAGE}")
-    return [Model(**{**d, "size_m": tuple(d["size_m"])}) for d in json.loads(path.read_text())]
+    return [Model(**{**d, "size_m": tuple(d["size_m"]),
+                     "rotation": tuple(d["rotation"]) if d["rotation"] is not None else None})
+            for d in json.loads(path.read_text())]

@@ -18,7 +18,15 @@ import tempfile
 from pathlib import Path
 
 from pipeline.errors import UserError
-from stages.sim.assets.catalogue import PACKAGE, build_catalogue, cache_dir, write_attribution, write_catalogue
+from stages.sim.assets.catalogue import (
+    CATALOGUE_FILE,
+    FURNITURE_DIR,
+    PACKAGE,
+    build_catalogue,
+    cache_dir,
+    write_attribution,
+    write_catalogue,
+)
 
 
 def download_deb(dest: Path) -> Path:
@@ -40,11 +48,8 @@ def download_deb(dest: Path) -> Path:
     return debs[-1]
 
 
-def fetch(root: Path, deb: Path | None = None) -> Path:
-    """Unpack the package into `root/pkg` and write catalogue.json and ATTRIBUTION.md; idempotent."""
-    if (root / "catalogue.json").exists():
-        return root
-    root.mkdir(parents=True, exist_ok=True)
+def unpack(root: Path, deb: Path | None) -> None:
+    """The package's files under `root/pkg` (downloading the .deb unless one is given)."""
     with tempfile.TemporaryDirectory(dir=root) as tmp:
         deb = deb or download_deb(Path(tmp))
         unpacked = Path(tmp) / "pkg"
@@ -53,9 +58,19 @@ def fetch(root: Path, deb: Path | None = None) -> Path:
         if target.exists():
             shutil.rmtree(target)
         unpacked.replace(target)
+
+
+def fetch(root: Path, deb: Path | None = None) -> Path:
+    """Unpack the package into `root/pkg` and write the catalogue and ATTRIBUTION.md; idempotent. A
+    catalogue of an older format is rebuilt from the package already unpacked (no download)."""
+    if (root / CATALOGUE_FILE).exists():
+        return root
+    root.mkdir(parents=True, exist_ok=True)
+    if deb is not None or not (root / "pkg" / FURNITURE_DIR).is_dir():
+        unpack(root, deb)
     models = build_catalogue(root / "pkg")
     write_attribution(models, root / "ATTRIBUTION.md")
-    write_catalogue(models, root / "catalogue.json")  # last: its presence means the cache is complete
+    write_catalogue(models, root / CATALOGUE_FILE)  # last: its presence means the cache is complete
     return root
 
 

@@ -1,9 +1,9 @@
 """Loading a catalogue model (OBJ + MTL + textures, through trimesh) as plain triangle arrays.
 
 Models are extracted from their library into the cache on first use (a local zip, never a
-download), scaled to the catalogue's size (cm in the catalogue, metres here), stood on y = 0 and
-centred on x = z = 0. Each triangle keeps its material (a colour, or a texture with UVs) so the
-renderer can sample textures.
+download), turned by the catalogue's model rotation, scaled to its size (cm in the catalogue,
+metres here), stood on y = 0 and centred on x = z = 0: the front faces +z. Each triangle keeps its
+material (a colour, or a texture with UVs) so the renderer can sample textures.
 """
 
 from __future__ import annotations
@@ -102,6 +102,20 @@ def from_trimesh(loaded: object) -> TriMesh:
                    materials)
 
 
+def _rotated(v: np.ndarray, rotation: np.ndarray, size: tuple[float, float, float]) -> np.ndarray:
+    """The OBJ's vertices in Sweet Home 3D's axes (y up, front +z). A few entries give their size
+    before the rotation (a 1.7 x 0.9 m table whose rotated OBJ is 0.9 x 1.7): where the turned
+    proportions fit the size worse than the raw ones, the rotation is left out rather than the
+    model stretched."""
+    turned = v @ rotation.T
+
+    def misfit(p: np.ndarray) -> float:
+        ext = np.maximum(p.max(axis=0) - p.min(axis=0), 1e-6)
+        return float(np.abs(np.log(ext / ext[1]) - np.log(np.maximum(size, 1e-6) / size[1])).sum())
+
+    return turned if misfit(turned) <= misfit(v) else v
+
+
 @functools.lru_cache(maxsize=256)
 def load_model(model: Model, root: Path | None = None) -> TriMesh:
     path = _extract(model, root or cache_dir())
@@ -110,6 +124,8 @@ def load_model(model: Model, root: Path | None = None) -> TriMesh:
     except Exception as exc:  # a broken model file: say which
         raise UserError(f"{path}: cannot load model {model.id!r} ({exc})") from None
     v = mesh.vertices
+    if model.rotation is not None:
+        v = _rotated(v, np.asarray(model.rotation, np.float32).reshape(3, 3), model.size_m)
     lo, hi = v.min(axis=0), v.max(axis=0)
     ext = np.maximum(hi - lo, 1e-6)
     v = (v - (lo + hi) / 2) / ext * np.asarray(model.size_m, np.float32)

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from stages.sim.assets.catalogue import cache_dir, categorise
+import zipfile
+
+import numpy as np
+
+from stages.sim.assets.catalogue import cache_dir, categorise, parse_library
 from stages.sim.assets.models import load_model
 
 
@@ -33,3 +37,36 @@ def test_models_load_at_their_catalogue_size(catalogue) -> None:
     for got, want in zip(hi - lo, m.size_m, strict=True):
         assert abs(got - want) < 1e-3
     assert len(mesh.triangles) == len(mesh.tri_material) == len(mesh.tri_uv)
+
+
+def test_models_face_plus_z_after_their_catalogue_rotation(catalogue) -> None:
+    """Backrests are at the back: the top fifth of a couch's vertices lies behind its centre (z < 0),
+    also for the 2-seat sofa whose OBJ faces +x until the catalogue's rotation turns it (without it:
+    +0.004 m, with it: -0.21 m)."""
+    couches = [m for m in catalogue if m.category == "couch"]
+    assert any(m.rotation is not None for m in couches), "the catalogue should carry a rotated couch"
+    for m in couches:
+        v = load_model(m).vertices
+        top = v[v[:, 1] > np.quantile(v[:, 1], 0.8)]
+        assert top[:, 2].mean() < 0, m.id
+        ext = v.max(axis=0) - v.min(axis=0)
+        assert np.allclose(ext, m.size_m, atol=1e-3), m.id
+
+
+def test_catalogue_reads_rotation_elevation_and_top(tmp_path) -> None:
+    props = "\n".join([
+        "license=Creative Commons Attribution 3.0",
+        "id#1=a", "name#1=Sofa", "model#1=/a/a.obj", "width#1=150", "height#1=80", "depth#1=90",
+        "modelRotation#1=0 0 -1 0 1 0 1 0 0",
+        "id#2=b", "name#2=Wall flat TV", "model#2=/b/b.obj", "width#2=100", "height#2=60", "depth#2=10",
+        "elevation#2=100", "dropOnTopElevation#2=-1",
+        "id#3=c", "name#3=Chest", "model#3=/c/c.obj", "width#3=140", "height#3=82", "depth#3=54",
+        "dropOnTopElevation#3=75",
+    ])
+    lib = tmp_path / "lib.sh3f"
+    with zipfile.ZipFile(lib, "w") as z:
+        z.writestr("PluginFurnitureCatalog.properties", props)
+    got = {m.id: m for m in parse_library(lib)}
+    assert got["a"].rotation == (0, 0, -1, 0, 1, 0, 1, 0, 0) and got["a"].elevation_m == 0
+    assert got["b"].elevation_m == 1.0 and got["b"].top_m is None and got["b"].category == "tv"
+    assert got["c"].top_m == 0.75 and got["c"].category == "cabinet"

@@ -93,3 +93,35 @@ def test_navigability_is_eroded_by_the_radius(scene) -> None:
     assert wide.free.sum() < grid.free.sum()
     assert not (wide.free & ~grid.free).any()
     assert math.isclose(grid.resolution, 0.05)
+
+
+def test_pieces_against_walls_face_the_room_and_tvs_stand_on_cabinets(catalogue) -> None:
+    """A couch, bed, toilet or TV has its back to a wall (the wall behind it, against its front +z
+    turned by its yaw, is half its depth away) and so faces the room; a TV stands on a cabinet's top
+    at the same place and yaw, or hangs at its wall elevation."""
+    tvs = 0
+    for seed in (11, 12, 13, 14):
+        scene = generate_scene(seed, catalogue)
+        rooms = {r.room_id: r for r in scene.rooms}
+        for o in scene.objects:
+            x, y, z = o.position
+            if o.category in ("couch", "bed", "toilet", "tv"):
+                x0, z0, x1, z1 = rooms[o.room_id].rect
+                fx, fz = round(math.sin(o.yaw)), round(math.cos(o.yaw))
+                behind = {(0, 1): z - z0, (0, -1): z1 - z, (1, 0): x - x0, (-1, 0): x1 - x}[(fx, fz)]
+                depth = o.size[2]
+                if o.category == "tv" and y < 0.95:  # on a stand: the stand's back is at the wall
+                    depth = next(s.size[2] for s in scene.objects if s.category == "cabinet"
+                                 and s.position[::2] == (x, z))
+                assert abs(behind - (depth / 2 + 0.02)) < 1e-3, (seed, o.name)
+            if o.category == "tv":
+                tvs += 1
+                model = next(m for m in catalogue if m.id == o.model_id)
+                stands = [s for s in scene.objects if s.category == "cabinet" and s.position[::2] == (x, z)]
+                if model.elevation_m:
+                    assert y == model.elevation_m and not stands
+                else:
+                    assert len(stands) == 1 and stands[0].yaw == o.yaw, (seed, o.name)
+                    stand = next(m for m in catalogue if m.id == stands[0].model_id)
+                    assert y == (stand.top_m or stand.size_m[1]) and 0.4 <= y <= 0.9
+    assert tvs >= 3
