@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import json
 import zipfile
+from pathlib import Path
 
 import numpy as np
+import pytest
 
-from stages.sim.assets.catalogue import cache_dir, categorise, parse_library
+from stages.sim.assets import fetch as fetch_module
+from stages.sim.assets.catalogue import CATALOGUE_FILE, FURNITURE_DIR, cache_dir, categorise, parse_library
 from stages.sim.assets.models import load_model
 
 
@@ -53,20 +57,39 @@ def test_models_face_plus_z_after_their_catalogue_rotation(catalogue) -> None:
         assert np.allclose(ext, m.size_m, atol=1e-3), m.id
 
 
+PROPS = "\n".join([
+    "license=Creative Commons Attribution 3.0",
+    "id#1=a", "name#1=Sofa", "model#1=/a/a.obj", "width#1=150", "height#1=80", "depth#1=90",
+    "modelRotation#1=0 0 -1 0 1 0 1 0 0",
+    "id#2=b", "name#2=Wall flat TV", "model#2=/b/b.obj", "width#2=100", "height#2=60", "depth#2=10",
+    "elevation#2=100", "dropOnTopElevation#2=-1",
+    "id#3=c", "name#3=Chest", "model#3=/c/c.obj", "width#3=140", "height#3=82", "depth#3=54",
+    "dropOnTopElevation#3=75",
+])
+
+
+def write_library(path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("PluginFurnitureCatalog.properties", PROPS)
+    return path
+
+
 def test_catalogue_reads_rotation_elevation_and_top(tmp_path) -> None:
-    props = "\n".join([
-        "license=Creative Commons Attribution 3.0",
-        "id#1=a", "name#1=Sofa", "model#1=/a/a.obj", "width#1=150", "height#1=80", "depth#1=90",
-        "modelRotation#1=0 0 -1 0 1 0 1 0 0",
-        "id#2=b", "name#2=Wall flat TV", "model#2=/b/b.obj", "width#2=100", "height#2=60", "depth#2=10",
-        "elevation#2=100", "dropOnTopElevation#2=-1",
-        "id#3=c", "name#3=Chest", "model#3=/c/c.obj", "width#3=140", "height#3=82", "depth#3=54",
-        "dropOnTopElevation#3=75",
-    ])
-    lib = tmp_path / "lib.sh3f"
-    with zipfile.ZipFile(lib, "w") as z:
-        z.writestr("PluginFurnitureCatalog.properties", props)
-    got = {m.id: m for m in parse_library(lib)}
+    got = {m.id: m for m in parse_library(write_library(tmp_path / "lib.sh3f"))}
     assert got["a"].rotation == (0, 0, -1, 0, 1, 0, 1, 0, 0) and got["a"].elevation_m == 0
     assert got["b"].elevation_m == 1.0 and got["b"].top_m is None and got["b"].category == "tv"
     assert got["c"].top_m == 0.75 and got["c"].category == "cabinet"
+
+
+def test_an_older_catalogue_is_rebuilt_from_the_unpacked_package_without_a_download(tmp_path, monkeypatch) -> None:
+    write_library(tmp_path / "pkg" / FURNITURE_DIR / "lib.sh3f")
+    (tmp_path / "catalogue.json").write_text("[]")  # the format before v2
+
+    def no_download(dest: Path) -> Path:
+        pytest.fail("fetch downloaded although the package was unpacked")
+
+    monkeypatch.setattr(fetch_module, "download_deb", no_download)
+    fetch_module.fetch(tmp_path)
+    ids = {d["id"]: d for d in json.loads((tmp_path / CATALOGUE_FILE).read_text())}
+    assert set(ids) == {"a", "b", "c"} and ids["a"]["rotation"] == [0, 0, -1, 0, 1, 0, 1, 0, 0]
