@@ -36,7 +36,8 @@ ROOM_PRIORS: dict[str, list[tuple[str, int, int]]] = {
 KIND_ORDER = ["kitchen", "bedroom", "dining room", "office", "bedroom", "hallway"]
 FLOORS = {"bathroom": (200, 205, 210), "kitchen": (170, 160, 150), "default": (150, 110, 75)}
 WALL_COLORS = [(235, 230, 220), (220, 225, 215), (210, 220, 230), (240, 225, 205), (225, 215, 225)]
-TV_STAND_WORDS = ("television", "chest", "dresser", "lower cabinet")
+TV_STAND_WORDS = ("television", "chest", "dresser", "lower cabinet")  # cabinets a TV may stand on ...
+TV_STAND_EXCLUDED = ("freezer", "corner")  # ... but not a chest freezer or a corner cabinet
 MAX_SIZE = {"table": 2.2, "couch": 2.6, "bed": 2.3, "cabinet": 2.0}  # keep furniture to apartment scale
 
 
@@ -146,7 +147,7 @@ def _stands_for(tv: Model, cabinets: list[Model]) -> list[Model]:
     near a robot camera's height as in a home."""
     def named(c: Model) -> bool:
         name = c.name.lower()
-        return any(w in name for w in TV_STAND_WORDS) and not any(w in name for w in ("freezer", "corner"))
+        return any(w in name for w in TV_STAND_WORDS) and not any(w in name for w in TV_STAND_EXCLUDED)
 
     return [c for c in cabinets if named(c) and c.elevation_m == 0 and c.size_m[0] >= tv.size_m[0] + 0.1
             and c.size_m[2] >= tv.size_m[2] and 0.4 <= (c.top_m or c.size_m[1]) <= 0.9]
