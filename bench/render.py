@@ -20,6 +20,7 @@ import sys
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from bench.stats import machine, table
 from pipeline.errors import UserError
@@ -67,6 +68,39 @@ def before_after(scene: Scene, grid: NavGrid, path: str, category: str = "couch"
     return pose
 
 
+def frame_times(scene: Scene, poses: list[Pose], shadings: tuple[str, ...]) -> list[dict]:
+    """Median and p95 frame time per resolution, thread count and outputs; shadings interleaved
+    frame by frame. BLAS is held to one thread, as a one-thread stage's process has it
+    (pipeline.stage_process): an idle BLAS thread spins for a while after a matmul and takes the
+    core a second ray-casting thread needs."""
+    results = []
+    with threadpool_limits(limits=1, user_api="blas"):
+        for w, h in RESOLUTIONS:
+            for threads in (1, 2):
+                rs = {s: Renderer(scene, CameraConfig(w, h), threads=threads, shading=SHADINGS[s]) for s in shadings}
+                for r in rs.values():
+                    r.render(poses[0])  # warm-up
+                for masks in (False, True):
+                    times: dict[str, list[float]] = {s: [] for s in shadings}
+                    for p in poses:  # interleaved: the same load for both
+                        for s, r in rs.items():
+                            a = time.perf_counter()
+                            r.render(p, masks=masks)
+                            times[s].append(time.perf_counter() - a)
+                    outputs = "rgbd+masks" if masks else "rgbd"
+                    for s in shadings:
+                        med = float(np.median(times[s]))
+                        name = f"{w}x{h}.{threads}t.{outputs}" + ("" if s == "flat" else f".{s}")
+                        row = {"name": name, "shading": s, "width": w, "height": h, "threads": threads,
+                               "outputs": outputs, "fps": 1.0 / med, "p50_ms": med * 1e3,
+                               "p95_ms": float(np.percentile(times[s], 95)) * 1e3}
+                        if s != "flat" and "flat" in times:
+                            row["p50_vs_flat"] = med / float(np.median(times["flat"]))
+                            row["p95_vs_flat"] = row["p95_ms"] / (float(np.percentile(times["flat"], 95)) * 1e3)
+                        results.append(row)
+    return results
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.render", description=__doc__.split("\n")[0])
     ap.add_argument("--json", action="store_true")
@@ -106,30 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     for i in rng.integers(len(rows), size=args.frames):
         x, z = grid.centre(int(rows[i]), int(cols[i]))
         poses.append(Pose(x, z, float(rng.uniform(-math.pi, math.pi)), -0.3))
-    results = []
-    for w, h in RESOLUTIONS:
-        for threads in (1, 2):
-            rs = {s: Renderer(scene, CameraConfig(w, h), threads=threads, shading=SHADINGS[s]) for s in shadings}
-            for r in rs.values():
-                r.render(poses[0])  # warm-up
-            for masks in (False, True):
-                times: dict[str, list[float]] = {s: [] for s in shadings}
-                for p in poses:  # interleaved: the same load for both
-                    for s, r in rs.items():
-                        a = time.perf_counter()
-                        r.render(p, masks=masks)
-                        times[s].append(time.perf_counter() - a)
-                outputs = "rgbd+masks" if masks else "rgbd"
-                for s in shadings:
-                    med = float(np.median(times[s]))
-                    name = f"{w}x{h}.{threads}t.{outputs}" + ("" if s == "flat" else f".{s}")
-                    row = {"name": name, "shading": s, "width": w, "height": h, "threads": threads,
-                           "outputs": outputs, "fps": 1.0 / med, "p50_ms": med * 1e3,
-                           "p95_ms": float(np.percentile(times[s], 95)) * 1e3}
-                    if s != "flat" and "flat" in times:
-                        row["p50_vs_flat"] = med / float(np.median(times["flat"]))
-                        row["p95_vs_flat"] = row["p95_ms"] / (float(np.percentile(times["flat"], 95)) * 1e3)
-                    results.append(row)
+    results = frame_times(scene, poses, shadings)
     builds = [build_times(s, catalogue) for s in BUILD_SEEDS] if "lit" in shadings and not args.no_build else []
     results += builds
     extra = {"scene_build_s": build_s, "navgrid_s": nav_s, "bake_s": bake_s, "triangles": len(scene.triangles),

@@ -106,15 +106,21 @@ class Renderer:
         # Camera frame: x right, y up, -z forward (OpenGL / Habitat convention).
         self._dirs_cam = np.stack([u / f, -v / f, -np.ones_like(u)], axis=-1).reshape(-1, 3).astype(np.float32)
 
-    def _rays(self, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
+    def _rotation(self, pose: Pose) -> np.ndarray:
         cp, sp = math.cos(pose.pitch), math.sin(pose.pitch)
         cy, sy = math.cos(pose.yaw), math.sin(pose.yaw)
         pitch = np.array([[1, 0, 0], [0, cp, -sp], [0, sp, cp]], np.float32)
         yaw = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]], np.float32)
-        rot = yaw @ pitch
+        return yaw @ pitch
+
+    def _origin(self, pose: Pose) -> tuple[float, float, float]:
+        return (pose.x, self.scene.floor_y + self.camera.camera_height, pose.z)
+
+    def _rays(self, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
+        rot = self._rotation(pose)
         dirs = self._dirs_cam @ rot.T
         forward = rot @ np.array([0, 0, -1], np.float32)
-        origin = np.array([pose.x, self.scene.floor_y + self.camera.camera_height, pose.z], np.float32)
+        origin = np.array(self._origin(pose), np.float32)
         rays = np.concatenate([np.broadcast_to(origin, dirs.shape), dirs], axis=1)
         return rays, forward
 
@@ -132,8 +138,23 @@ class Renderer:
         self._tex_off = np.concatenate([[0], np.cumsum(h * w)[:-1]]).astype(np.int32)
         self._atlas = decode[np.concatenate([t.reshape(-1, 3) for t in textures])]
         self._encode, self._encode_scale = encode_lut()
+        # One row per triangle side: its three corners' (u, v, r, g, b), so a single take and one
+        # einsum interpolate UVs and baked light together. Triangle m (one past the last) is the
+        # sentinel a missed ray indexes: black, material 0, instance 0.
         m = len(self.lit.triangles)
-        self._irradiance = self.lit.irradiance.reshape(m * 2, 3, 3)  # float32: a cheap take
+        table = np.zeros((m + 1, 2, 3, 5), np.float32)
+        table[:m, :, :, :2] = self.lit.tri_uv[:, None]
+        table[:m, :, :, 2:] = self.lit.irradiance
+        self._corners = table.reshape((m + 1) * 2, 15)
+        self._sentinel = m
+        self._tri_material = np.append(self.lit.tri_material, 0).astype(np.intp)
+        self._tri_instance = np.append(self.lit.tri_instance, 0).astype(np.int32)
+        self._tri_category = self.scene.instance_category[self._tri_instance].astype(np.int32)
+        self._tex_size = np.stack([self._tex_w1, self._tex_h1], axis=1)  # (materials, 2) float32
+        n = self.camera.width * self.camera.height
+        self._ray_buffer = np.empty((n, 6), np.float32)
+        self._ray_tmp = np.empty(n, np.float32)
+        self._pitched: tuple[float, np.ndarray] | None = None  # (pitch, the camera's rays pitched)
         w, h = self.camera.width, self.camera.height
         rng = np.random.default_rng(zlib.crc32(f"noise-{w}x{h}".encode()))
         noise = np.round(rng.normal(0.0, 1.0, (2 * h, 2 * w, 3)) * self.shading.noise_std)
@@ -186,34 +207,56 @@ class Renderer:
             py = ((1 - np.mod(uv[sel, 1], 1.0)) * (th - 1)).astype(np.int64)
             color[idx[sel]] = tex[py, px]
 
+    def _lit_rays(self, pose: Pose) -> np.ndarray:
+        """The rays of `pose` in the reused (N, 6) buffer, column by column and without BLAS: a BLAS
+        call leaves its threads spinning, which takes the core a second ray-casting thread needs
+        (measured: 2 threads no faster than 1 after a matmul)."""
+        if self._pitched is None or self._pitched[0] != pose.pitch:
+            cp, sp = math.cos(pose.pitch), math.sin(pose.pitch)
+            dx, dy, dz = self._dirs_cam.T
+            self._pitched = (pose.pitch, np.stack([dx, cp * dy - sp * dz, sp * dy + cp * dz]).astype(np.float32))
+        px, py, pz = self._pitched[1]
+        cy, sy = np.float32(math.cos(pose.yaw)), np.float32(math.sin(pose.yaw))
+        rays, tmp = self._ray_buffer, self._ray_tmp
+        for col, value in enumerate(self._origin(pose)):
+            rays[:, col] = value
+        np.multiply(px, cy, out=tmp)  # the yaw turns about the vertical: x and z mix, y stays
+        tmp += sy * pz
+        rays[:, 3] = tmp
+        rays[:, 4] = py
+        np.multiply(pz, cy, out=tmp)
+        tmp -= sy * px
+        rays[:, 5] = tmp
+        return rays
+
     def _render_lit(self, pose: Pose, masks: bool) -> Frame:
-        cam, lit, sh = self.camera, self.lit, self.shading
-        assert lit is not None
-        rays, forward = self._rays(pose)
-        hit = self.rc.cast_rays(o3d.core.Tensor(rays), nthreads=self.threads)
-        t = hit["t_hit"].numpy()
-        valid = np.isfinite(t)
-        tri = np.where(valid, hit["primitive_ids"].numpy(), 0).astype(np.int64)
-        dirs = rays[:, 3:]
-        depth = np.where(valid, t * (dirs @ forward), cam.max_depth)
-        depth = np.clip(depth, cam.min_depth, cam.max_depth).astype(np.float32)
-        mat = lit.tri_material[tri]
+        """Every per-pixel gather is an np.take (several times faster than fancy indexing for rows),
+        into tables built once in _lit_setup; measured by `python -m bench.render`."""
+        cam, sh = self.camera, self.shading
+        rays = self._lit_rays(pose)
+        hit = self.rc.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=self.threads)
+        n = len(rays)
+        # a miss has primitive id 2^32 - 1: the sentinel triangle
+        tri = np.minimum(hit["primitive_ids"].numpy(), self._sentinel).astype(np.intp)
+        # a ray's direction has a component of 1 along the optical axis, so t is the depth; a miss
+        # is inf, clipped to the range like a real sensor's
+        depth = np.clip(hit["t_hit"].numpy(), cam.min_depth, cam.max_depth)
         bary = hit["primitive_uvs"].numpy()
-        weights = np.empty((len(tri), 3), np.float32)  # barycentric, for the UVs and the baked light
+        weights = np.empty((n, 3), np.float32)  # barycentric, for the UVs and the baked light
         weights[:, 1:] = bary
         weights[:, 0] = 1 - bary[:, 0] - bary[:, 1]
-        uv = np.einsum("kc,kcd->kd", weights, lit.tri_uv[tri])
-        uv -= np.floor(uv)
-        px = (uv[:, 0] * self._tex_w1[mat]).astype(np.int32)
-        py = ((1 - uv[:, 1]) * self._tex_h1[mat]).astype(np.int32)
-        color = self._atlas[self._tex_off[mat] + py * self._tex_w[mat] + px]  # nearest texel, linear RGB
-        back = np.einsum("ij,ij->i", hit["primitive_normals"].numpy(), dirs) > 0
-        irr = np.take(self._irradiance, tri * 2 + back, axis=0)  # (K, 3 corners, RGB)
-        linear = np.einsum("kc,kcd->kd", weights, irr) * color
-        if not valid.all():
-            linear[~valid] = 0
+        back = np.einsum("ij,ij->i", hit["primitive_normals"].numpy(), rays[:, 3:]) > 0
+        corners = np.take(self._corners, tri * 2 + back, axis=0).reshape(n, 3, 5)
+        interpolated = np.einsum("kc,kcd->kd", weights, corners)  # (n, 5): u, v, irradiance RGB
+        mat = np.take(self._tri_material, tri)
+        size = np.take(self._tex_size, mat, axis=0)
+        uv = interpolated[:, :2] - np.floor(interpolated[:, :2])
+        px = (uv[:, 0] * size[:, 0]).astype(np.int32)
+        py = ((1 - uv[:, 1]) * size[:, 1]).astype(np.int32)
+        texel = np.take(self._tex_off, mat) + py * np.take(self._tex_w, mat) + px
+        linear = interpolated[:, 2:] * np.take(self._atlas, texel, axis=0)  # nearest texel, linear RGB
         idx = np.minimum((linear * (self._encode_scale * sh.exposure)).astype(np.int32), len(self._encode) - 1)
-        rgb = self._encode[idx].reshape(cam.height, cam.width, 3)
+        rgb = np.take(self._encode, idx).reshape(cam.height, cam.width, 3)
         if sh.blur_sigma > 0:
             rgb = cv2.GaussianBlur(rgb, (0, 0), sh.blur_sigma)
         if sh.noise_std > 0:
@@ -223,7 +266,6 @@ class Renderer:
             rgb = cv2.subtract(cv2.add(rgb, self._noise_up[win]), self._noise_down[win])
         frame = Frame(rgb, depth.reshape(cam.height, cam.width))
         if masks:
-            inst = np.where(valid, lit.tri_instance[tri], 0).astype(np.int32)
-            frame.instance = inst.reshape(cam.height, cam.width)
-            frame.category = self.scene.instance_category[frame.instance]
+            frame.instance = np.take(self._tri_instance, tri).reshape(cam.height, cam.width)
+            frame.category = np.take(self._tri_category, tri).reshape(cam.height, cam.width)
         return frame

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -118,6 +119,21 @@ def test_lit_renders_are_deterministic_and_keep_the_masks(room) -> None:
     clean = Renderer(scene, cam, threads=1, shading=ShadingConfig("lit")).render(pose)  # no blur, no noise
     assert np.abs(clean.rgb.astype(int) - a.rgb.astype(int)).mean() < 12
     assert baked(scene) is baked(scene)
+
+
+def test_lit_rays_follow_the_pose_and_a_miss_is_black_at_full_range(room) -> None:
+    scene, _ = room
+    cam = CameraConfig(32, 24)
+    r = Renderer(scene, cam, threads=1, shading=ShadingConfig("lit"))  # no blur, no noise
+    # the lit path's own rays (a reused buffer, the pitch cached) against the general ones; the
+    # third pose returns to the first pitch
+    for pose in (Pose(1.0, 3.5, 0.3, -0.2), Pose(2.0, 1.0, -2.0, 0.4), Pose(1.5, 3.0, 1.0, -0.2)):
+        np.testing.assert_allclose(r._lit_rays(pose), r._rays(pose)[0], atol=1e-6)
+    away = r.render(Pose(2.0, 20.0, math.pi, 0.0))  # outside the room, facing away from it
+    assert (away.rgb == 0).all() and (away.depth == cam.max_depth).all()
+    assert (away.instance == 0).all() and (away.category == scene.instance_category[0]).all()
+    inside = r.render(Pose(1.0, 3.5, 0.0, -0.2))
+    assert (inside.depth < cam.max_depth).all() and (inside.instance == 1).any()
 
 
 def test_tone_curve_is_monotonic_and_inverts_gamma() -> None:
