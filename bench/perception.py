@@ -11,7 +11,8 @@
   `query` (the category's heatmap channels at their own thresholds, as after `set_queries`; chosen
   by bench.query_thresholds on scenes 201-208); each for the original `flat` renders and the `lit`
   ones (`--shading`, default both, on the same poses); letterboxed input (our default) beside
-  stretched input (human's) for flat top-k;
+  stretched input (human's) for flat top-k; the same again as counts with 95% Wilson intervals
+  (bed, toilet and plant have about ten objects each: one object moves recall by 0.1);
 - mask_iou: the box-prompted depth mask (MobileSAM stand-in) against the simulator's instance
   mask, prompted with the true box, mean over those objects (per shading);
 - map_update: obstacle map + explored area from one 320x240 depth frame; frontiers: extraction
@@ -35,7 +36,7 @@ import torch
 from bench.detector_variants import variant_results
 from bench.mapping_timing import time_frontiers, time_map_update
 from bench.perception_set import CategoryScore, render_set, score
-from bench.stats import machine, table
+from bench.stats import machine, table, wilson
 from pipeline.errors import UserError
 from stages.detect.base import Detections, FrameInput
 from stages.detect.centernet import COCO_LABELS, RUNNER_NAMES, CenterNetDetector, query_readout, query_thresholds
@@ -163,9 +164,11 @@ def main(argv: list[str] | None = None) -> int:
                 thr = scored.threshold if readout == "topk" else {
                     COCO_LABELS[k]: v for k, v in query_thresholds(coco, scored.runner).items()}
                 common = {"category": c, "shading": sh, "readout": readout, "threshold": thr, "objects": sc.truths}
-                r = {"name": f"recall.{c}{tail}", "value": sc.recall, **common}
-                p = {"name": f"precision.{c}{tail}", "value": sc.precision, "detections": sc.true_pos + sc.false_pos,
-                     **common}
+                found = sc.true_pos + sc.false_pos
+                r = {"name": f"recall.{c}{tail}", "value": sc.recall, "hits": sc.true_pos,
+                     "ci95": wilson(sc.true_pos, sc.truths), **common}
+                p = {"name": f"precision.{c}{tail}", "value": sc.precision, "detections": found,
+                     "hits": sc.true_pos, "ci95": wilson(sc.true_pos, found), **common}
                 if sh == "flat" and readout == "topk":
                     r["stretch"], p["stretch"] = stretch[c].recall, stretch[c].precision
                 results += [r, p]
@@ -226,6 +229,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\ncenternet runner {scored.runner}, recall (R) and precision (P): top-k at threshold "
           f"{scored.threshold}, query at each category's own thresholds (IoU >= 0.5, objects covering >= 2%):")
     print(table(rows, cols))
+    print("\nthe same as counts, with 95% Wilson intervals (a few dozen objects: read a miss by its interval):")
+    print(table(count_rows(by, shadings), [("category", "category", ""), ("shading", "shading", ""),
+                                           ("readout", "readout", ""), ("recall", "recall", ""),
+                                           ("precision", "precision", "")]))
     print()
     print(table([r for r in results if r["name"] in ("map_update", "frontiers")],
                 [("name", "mapping", ""), ("width", "width", "d"), ("height", "height", "d"),
@@ -239,6 +246,23 @@ def main(argv: list[str] | None = None) -> int:
     print(f"torch runner vs TF.js reference: max abs error {err['max_abs_err']:.2e}")
     print_variants([r for r in results if r["name"] == "detector.variant"])
     return 0
+
+
+def count_rows(by: dict[str, dict], shadings: tuple[str, ...]) -> list[dict]:
+    """Per category, shading and readout: hits / objects and hits / detections with their intervals."""
+    def cell(row: dict, of: str) -> str:
+        lo, hi = row["ci95"]
+        return f"{row['hits']}/{row[of]} [{lo:.2f}, {hi:.2f}]"
+
+    rows = []
+    for c in CATEGORIES:
+        for sh in shadings:
+            for readout in READOUTS:
+                tail = suffix(sh, readout)
+                rows.append({"category": c, "shading": sh, "readout": readout,
+                             "recall": cell(by[f"recall.{c}{tail}"], "objects"),
+                             "precision": cell(by[f"precision.{c}{tail}"], "detections")})
+    return rows
 
 
 def print_variants(rows: list[dict]) -> None:
