@@ -1,11 +1,12 @@
 """Seeded multi-room apartments furnished by room priors. The same seed gives the same scene anywhere.
 
 The footprint is split recursively (a binary space partition) into 3 to 8 rooms; every split wall
-gets one doorway, so all rooms connect. Rooms are typed by size (the largest is the living room,
-the smallest the bathroom), then furnished from the catalogue: beds in bedrooms, toilets in
-bathrooms, couches and TVs in living rooms, chairs at tables, plants anywhere, plus distractors.
-Pieces against a wall face the room; TVs stand on a cabinet (or hang, if the model is a wall
-TV), and wall-mounted models hang at the catalogue's elevation.
+gets one doorway, so all rooms connect, and no later wall ends in an earlier one's doorway. Rooms
+are typed by size (the largest is the living room, the smallest the bathroom), then furnished from
+the catalogue: beds in bedrooms, toilets in bathrooms, couches and TVs in living rooms, chairs at
+tables, plants anywhere, plus distractors. Pieces against a wall face the room; TVs stand on a
+cabinet (or hang, if the model is a wall TV), and wall-mounted models hang at the catalogue's
+elevation.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from stages.sim.scene import Room, Scene, SceneBuilder, SceneObject
 WALL_T = 0.1
 WALL_H = 2.5
 DOOR_W = 0.9
+DOOR_CLEAR = 0.05  # m a wall that abuts a doorway's wall keeps from the opening (its half thickness: the opening stays whole)
 MIN_ROOM = 2.4
 
 ROOM_PRIORS: dict[str, list[tuple[str, int, int]]] = {
@@ -63,15 +65,38 @@ def _split(rng: np.random.Generator, rects: list[tuple[float, float, float, floa
         if span < 2 * MIN_ROOM:
             rects.append((x0, z0, x1, z1))
             break
-        cut = (x0 if along_x else z0) + span * rng.uniform(0.35, 0.65)
-        cut = float(np.clip(cut, (x0 if along_x else z0) + MIN_ROOM, (x1 if along_x else z1) - MIN_ROOM))
+        first, last = (x0, x1) if along_x else (z0, z1)
         lo, hi = (z0, z1) if along_x else (x0, x1)
+        cut = first + span * rng.uniform(0.35, 0.65)
+        cut = _clear_of_doors(float(np.clip(cut, first + MIN_ROOM, last - MIN_ROOM)), first + MIN_ROOM,
+                              last - MIN_ROOM, _doors_on(walls, along_x, (lo, hi)))
+        if cut is None:
+            rects.append((x0, z0, x1, z1))
+            break
         door = float(rng.uniform(lo + 0.3 + DOOR_W / 2, hi - 0.3 - DOOR_W / 2))
         walls.append(Wall(not along_x, cut, lo, hi, [door]))
         if along_x:
             rects += [(x0, z0, cut, z1), (cut, z0, x1, z1)]
         else:
             rects += [(x0, z0, x1, cut), (x0, cut, x1, z1)]
+
+
+def _doors_on(walls: list[Wall], along_x: bool, ends: tuple[float, float]) -> list[float]:
+    """Door positions on the walls a new wall will end in: for a cut across x (a wall along z),
+    the walls along x at its two ends, and the other way round."""
+    return [d for w in walls if w.horizontal == along_x and any(abs(w.at - e) < 1e-9 for e in ends)
+            for d in w.doors]
+
+
+def _clear_of_doors(cut: float, lo: float, hi: float, doors: list[float]) -> float | None:
+    """The position nearest `cut` within [lo, hi] that keeps DOOR_CLEAR from every doorway's edge
+    (a wall ending inside an opening splits the doorway, which left half of it narrower than the
+    robot), or None when there is none. `cut` itself when clear, so scenes without such a clash
+    draw exactly as before."""
+    bad = [(d - DOOR_W / 2 - DOOR_CLEAR, d + DOOR_W / 2 + DOOR_CLEAR) for d in doors]
+    options = [c for c in (cut, *(e for span in bad for e in span))
+               if lo <= c <= hi and not any(a < c < b for a, b in bad)]
+    return min(options, key=lambda c: abs(c - cut)) if options else None
 
 
 def _wall_meshes(walls: list[Wall], color: tuple[int, int, int], b: SceneBuilder) -> None:

@@ -12,7 +12,7 @@ from pipeline.errors import UserError
 from stages.sim.kinematics import Pose
 from stages.sim.render import CameraConfig, Renderer
 from stages.sim.scene import CATEGORY_ID
-from stages.sim.scenegen import generate_scene
+from stages.sim.scenegen import DOOR_CLEAR, DOOR_W, Wall, _split, generate_scene
 from stages.sim.scenes import load_scene, navgrid_of
 
 
@@ -48,6 +48,24 @@ def test_rooms_follow_priors_and_all_connect(scene) -> None:
         zs = grid.origin[1] + (rows + 0.5) * grid.resolution
         inside = (xs > x0) & (xs < x1) & (zs > z0) & (zs < z1)
         assert np.isfinite(field[rows[inside], cols[inside]]).mean() > 0.8, r.kind
+
+
+def test_no_wall_ends_inside_a_doorway() -> None:
+    """A later split's wall used to end wherever it fell, in one of every ten or so doorways it met
+    (21 of 50 generated scenes had one): the halves left were narrower than the robot."""
+    checked = 0
+    for seed in range(100):
+        walls = [Wall(True, 0.0, 0.0, 13.0, []), Wall(True, 10.0, 0.0, 13.0, []),
+                 Wall(False, 0.0, 0.0, 10.0, []), Wall(False, 13.0, 0.0, 10.0, [])]
+        _split(np.random.default_rng(seed), [(0.0, 0.0, 13.0, 10.0)], 8, walls)
+        for wall in walls:
+            for other in walls:
+                ends_here = other.horizontal != wall.horizontal and wall.a <= other.at <= wall.b and any(
+                    abs(e - wall.at) < 1e-9 for e in (other.a, other.b))
+                for door in wall.doors if ends_here else []:
+                    checked += 1
+                    assert abs(other.at - door) >= DOOR_W / 2 + DOOR_CLEAR - 1e-9, (seed, wall, other)
+    assert checked > 100
 
 
 def test_render_depth_and_masks(scene) -> None:
