@@ -52,12 +52,12 @@ RUNNER_NAMES: tuple[str, ...] = (*RUNNERS, *AUTO_RUNNERS)
 # size), chosen by `python -m bench.query_thresholds --runner R` on the lit renders of scenes 201-208,
 # which the perception benchmark does not report on (the lowest threshold keeping precision >= 0.6
 # there); a runner not listed uses the reference's, a label not listed QUERY_DEFAULT. reference and
-# fast-320: on the scenes with furniture facing the room and TVs on stands (154 renders);
-# bf16-320: on the earlier scenes (159 renders; it needs a CPU with bf16 to be re-chosen).
+# fast-320: on the scenes with furniture facing the room, TVs on stands and whole doorways (159
+# renders); bf16-320: on the scenes before either (159 renders; it needs a CPU with bf16).
 QUERY_THRESHOLDS: dict[str, dict[str, float]] = {
-    "reference": {"couch": 0.17, "bed": 0.28, "toilet": 0.25, "tv": 0.15, "chair": 0.23, "potted plant": 0.23},
+    "reference": {"couch": 0.18, "bed": 0.33, "toilet": 0.23, "tv": 0.14, "chair": 0.22, "potted plant": 0.19},
     "bf16-320": {"couch": 0.16, "bed": 0.41, "toilet": 0.26, "tv": 0.14, "chair": 0.29, "potted plant": 0.18},
-    "fast-320": {"couch": 0.17, "bed": 0.24, "toilet": 0.29, "tv": 0.13, "chair": 0.25, "potted plant": 0.20},
+    "fast-320": {"couch": 0.15, "bed": 0.26, "toilet": 0.28, "tv": 0.12, "chair": 0.25, "potted plant": 0.20},
 }
 QUERY_DEFAULT = 0.15
 QUERY_PEAKS = 20  # per channel, best first, before the NMS

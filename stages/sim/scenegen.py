@@ -23,7 +23,7 @@ from stages.sim.scene import Room, Scene, SceneBuilder, SceneObject
 WALL_T = 0.1
 WALL_H = 2.5
 DOOR_W = 0.9
-DOOR_CLEAR = 0.05  # m a wall that abuts a doorway's wall keeps from the opening (its half thickness: the opening stays whole)
+DOOR_CLEAR = 0.05  # m between a doorway and a wall ending in its wall: the half thickness, the opening stays whole
 MIN_ROOM = 2.4
 
 ROOM_PRIORS: dict[str, list[tuple[str, int, int]]] = {
