@@ -10,12 +10,12 @@ map shows free space (collided states in a row that went nowhere) probes heading
 (`escape.py`, status `escaping`) before the follower takes over again.
 
 `mode: discrete` drives the same goals with discrete actions instead (`discrete.py`: MoveForward,
-TurnLeft, TurnRight), as the synchronous baselines do: one action per state, sent only once the
-sim has applied the previous one and finished it (`cmd_step`, `acting` on the state); with nothing
-to do it sends nothing, and the `sync` world waits. In `sync` run it on a timer (`rate_hz`), not
-triggered by the state, so that a new goal is taken up without a new state; `wait_for_map` holds
-each action until the path has been planned on a map that folded the frame of the state it answers,
-and around every bump so far (a synchronous agent perceives, then acts).
+TurnLeft, TurnRight, and the escape in actions), as the synchronous baselines do: one action per
+state, sent only once the sim has applied the previous one and finished it (`cmd_step`, `acting` on
+the state); with nothing to do it sends nothing, and the `sync` world waits. In `sync` run it on a
+timer (`rate_hz`), not triggered by the state, so that a new goal is taken up without a new state;
+`wait_for_map` holds each action until the path has been planned on a map that folded the frame of
+the state it answers, and around every bump so far (a synchronous agent perceives, then acts).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from pydantic import Field
 from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext, StageParams
 from stages.common import messages as m
 from stages.common.robot import Command, Pose
-from stages.nav.discrete import DiscreteConfig, next_action
+from stages.nav.discrete import DiscreteConfig, DiscreteEscape, next_action
 from stages.nav.escape import Escape
 from stages.nav.follower import FollowerConfig, track
 from stages.nav.path_stage import BUMPS_USED
@@ -58,6 +58,7 @@ class NavStage(Stage):
         self.episode: int | None = None
         self.sent_step = -1  # discrete: the state step of the last action sent
         self.escape = Escape()  # pinned against what the map does not show: probe headings off it
+        self.discrete_escape = DiscreteEscape()  # the same, in discrete actions
 
     def _config(self, limits: m.LimitsMeta) -> FollowerConfig:
         p = self.p
@@ -75,6 +76,7 @@ class NavStage(Stage):
         if s.index != self.episode:
             self.episode, self.bumps, self.sent_step = s.index, [], -1
             self.escape.reset()
+            self.discrete_escape.reset()
         discrete = self.p.mode == "discrete"
         if discrete and (s.acting or s.cmd_step < self.sent_step or s.step <= self.sent_step):
             return None  # the last action is not applied and done yet, or this state was answered
@@ -112,6 +114,9 @@ class NavStage(Stage):
                     action, remaining = next_action(pose, points, DiscreteConfig())
                     status = "arrived" if action is None or at_goal else "following"
                     action = None if at_goal else action
+                    if action is not None:
+                        action = self.discrete_escape.update(pose, action)
+                        status = "escaping" if self.discrete_escape.attempt is not None else status
                 else:
                     t = track(pose, points, self._config(s.limits), bumped=now_s < self.recover_until)
                     escape = None if t.arrived or at_goal else self.escape.update(
@@ -124,6 +129,7 @@ class NavStage(Stage):
                         cmd, status, remaining = t.command, "following", t.remaining_m
         if status not in ("following", "escaping"):
             self.escape.reset()  # an escape is for the path being followed, never carried over
+            self.discrete_escape.reset()
         tag = {"index": s.index, "episode": s.episode}
         out: Outputs = {"nav_status": Out({}, m.NavStatusMeta(
             **tag, goal_id=goal.id if goal else -1, state=status, remaining_m=round(remaining, 3),

@@ -67,5 +67,10 @@ def test_rtnav_with_discrete_actions_in_sync_mode(tmp_path: Path, episode_file: 
         p.kill()
     (ep,) = [json.loads(ln) for ln in (p.run_dir / "episodes.jsonl").read_text().splitlines()]
     # the 10 Hz planner decides between actions that take no wall time, so where exactly it stops
-    # varies from run to run: at the target, not pushing into the furniture on the way
-    assert ep["end_reason"] == "stop: found" and ep["dtg_m"] < 0.5 and ep["collisions"] < 300, ep
+    # varies from run to run: at the target, not pushing into the furniture on the way. A blocked
+    # MoveForward stalls for 1 s (30 collided ticks), and the discrete escape probes headings with
+    # steps: 17-38 blocked steps in four runs of this episode (gen-1000 since its doorways are
+    # whole); without the escape it pushed 464 times into one obstacle, and before bumps were
+    # replanned on, 94 times into furniture
+    blocked_steps = ep["collisions"] / 30
+    assert ep["end_reason"] == "stop: found" and ep["dtg_m"] < 0.5 and blocked_steps < 60, ep

@@ -1,11 +1,12 @@
-"""The discrete-action executor: the next action along a path, and a closed loop of ideal actions."""
+"""The discrete-action executor: the next action along a path, a closed loop of ideal actions, and
+its escape from a blocked heading."""
 
 from __future__ import annotations
 
 import math
 
 from stages.common.robot import Pose
-from stages.nav.discrete import DiscreteConfig, next_action
+from stages.nav.discrete import DiscreteConfig, DiscreteEscape, next_action
 
 
 def test_forward_along_the_path_turn_towards_it_and_none_at_its_end() -> None:
@@ -38,3 +39,26 @@ def test_ideal_actions_follow_an_l_shaped_path_to_its_end() -> None:
     assert a is None and math.hypot(pose.x + 2.0, pose.z + 2.0) <= cfg.arrive_m
     assert actions.count("MOVE_FORWARD") <= 4 * 4 + 2  # 4 m of path in 0.25 m steps, a step or two spare
     assert actions.count("TURN_LEFT") + actions.count("TURN_RIGHT") <= 6  # 90 deg right, then 90 left
+
+
+def test_a_blocked_step_probes_headings_off_it_until_one_gets_through() -> None:
+    """A wall along -z blocks every step whose heading is within 45 deg of it (as a path hugging an
+    obstacle at a glancing angle does); the path keeps asking for MoveForward."""
+    turn = math.radians(30)
+    esc, pose = DiscreteEscape(), Pose(0.0, 0.0, 0.0, 0.0)
+    sent = []
+    for _ in range(20):
+        a = esc.update(pose, "MOVE_FORWARD")
+        sent.append(a)
+        if a == "MOVE_FORWARD" and abs(pose.yaw) > math.radians(45):
+            pose = Pose(pose.x - 0.25 * math.sin(pose.yaw), pose.z - 0.25 * math.cos(pose.yaw), pose.yaw, 0.0)
+        elif a in ("TURN_LEFT", "TURN_RIGHT"):
+            pose = Pose(pose.x, pose.z, pose.yaw + (turn if a == "TURN_LEFT" else -turn), 0.0)
+        if pose.x != 0.0:
+            break
+    # blocked, one turn left: blocked, back and one right: blocked, back and two left: through
+    assert sent == ["MOVE_FORWARD", "TURN_LEFT", "MOVE_FORWARD", "TURN_RIGHT", "TURN_RIGHT", "MOVE_FORWARD",
+                    "TURN_LEFT", "TURN_LEFT", "TURN_LEFT", "MOVE_FORWARD"], sent
+    assert esc.escapes == 1 and esc.attempt == 2
+    assert esc.update(pose, "TURN_RIGHT") == "TURN_RIGHT" and esc.attempt is None  # the path's again
+    assert esc.update(pose, "MOVE_FORWARD") == "MOVE_FORWARD"  # a turn is never taken for a blocked step
