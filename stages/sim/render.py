@@ -134,7 +134,8 @@ class Renderer:
                     for t, c in zip(self._textures, self._colors, strict=True)]
         h = np.array([t.shape[0] for t in textures], np.int32)
         w = np.array([t.shape[1] for t in textures], np.int32)
-        self._tex_w, self._tex_w1, self._tex_h1 = w, (w - 1).astype(np.float32), (h - 1).astype(np.float32)
+        self._tex_w = w
+        self._tex_size = np.stack([w - 1, h - 1], axis=1).astype(np.float32)  # (materials, 2): the last texel
         self._tex_off = np.concatenate([[0], np.cumsum(h * w)[:-1]]).astype(np.int32)
         self._atlas = decode[np.concatenate([t.reshape(-1, 3) for t in textures])]
         self._encode, self._encode_scale = encode_lut()
@@ -150,7 +151,6 @@ class Renderer:
         self._tri_material = np.append(self.lit.tri_material, 0).astype(np.intp)
         self._tri_instance = np.append(self.lit.tri_instance, 0).astype(np.int32)
         self._tri_category = self.scene.instance_category[self._tri_instance].astype(np.int32)
-        self._tex_size = np.stack([self._tex_w1, self._tex_h1], axis=1)  # (materials, 2) float32
         n = self.camera.width * self.camera.height
         self._ray_buffer = np.empty((n, 6), np.float32)
         self._ray_tmp = np.empty(n, np.float32)
