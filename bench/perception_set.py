@@ -13,7 +13,7 @@ from stages.detect.base import Detections, box_iou, boxes_of_instances
 from stages.sim.assets.catalogue import Model
 from stages.sim.kinematics import Pose
 from stages.sim.render import FLAT, CameraConfig, Frame, Renderer, ShadingConfig
-from stages.sim.scene import CATEGORIES, CATEGORY_ID
+from stages.common.categories import CATEGORIES, CATEGORY_ID
 from stages.sim.scenegen import generate_scene
 from stages.sim.scenes import navgrid_of
 

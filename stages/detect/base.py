@@ -16,7 +16,7 @@ class FrameInput:
     rgb: np.ndarray  # (H, W, 3) uint8
     depth: np.ndarray | None = None  # (H, W) float32 metres
     instance: np.ndarray | None = None  # (H, W) int, 0 = nothing / structure
-    category: np.ndarray | None = None  # (H, W) int, stages.sim.scene.CATEGORY_ID
+    category: np.ndarray | None = None  # (H, W) int, stages.common.categories.CATEGORY_ID
 
 
 @dataclass

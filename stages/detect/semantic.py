@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.errors import UserError
 from stages.detect.base import Detections, FrameInput, boxes_of_instances
-from stages.sim.scene import CATEGORIES
+from stages.common.categories import CATEGORIES
 
 
 class SemanticParams(BaseModel):

@@ -24,7 +24,7 @@ def vocabulary_of(name: str) -> tuple[str, ...] | None:
 
         return COCO_LABELS
     if name == "categories":
-        from stages.sim.scene import CATEGORIES
+        from stages.common.categories import CATEGORIES
 
         return tuple(CATEGORIES)
     if name == "open":

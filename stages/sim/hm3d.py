@@ -19,7 +19,8 @@ import trimesh
 from pipeline.errors import UserError
 from stages.sim.assets.catalogue import categorise
 from stages.sim.assets.models import from_trimesh
-from stages.sim.scene import CATEGORY_ID, Room, Scene, SceneObject
+from stages.common.categories import CATEGORY_ID
+from stages.sim.scene import Room, Scene, SceneObject
 
 HEADER = "HM3D Semantic Annotations"
 

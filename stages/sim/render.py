@@ -73,7 +73,7 @@ class Frame:
     rgb: np.ndarray  # (H, W, 3) uint8
     depth: np.ndarray  # (H, W) float32 metres
     instance: np.ndarray | None = None  # (H, W) int32, 0 for structure or nothing
-    category: np.ndarray | None = None  # (H, W) int32, scene.CATEGORY_ID
+    category: np.ndarray | None = None  # (H, W) int32, stages.common.categories.CATEGORY_ID
 
 
 class Renderer:

@@ -10,11 +10,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from stages.common.categories import CATEGORY_ID
 from stages.sim.assets.models import Material, TriMesh
 
-CATEGORIES = ("chair", "couch", "bed", "toilet", "tv", "plant", "table", "cabinet", "sink", "refrigerator",
-              "bathtub", "lamp")
-CATEGORY_ID = {c: i + 1 for i, c in enumerate(CATEGORIES)}  # 0: structure / nothing
 
 
 @dataclass

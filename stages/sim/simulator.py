@@ -17,7 +17,8 @@ from stages.sim.episodes import Episode
 from stages.sim.kinematics import DT, Command, Pose, step
 from stages.sim.metrics import EpisodeMetrics, score_episode, t_star_turn_aware
 from stages.sim.render import FLAT, CameraConfig, Frame, Renderer, ShadingConfig
-from stages.sim.scene import CATEGORY_ID, Scene
+from stages.common.categories import CATEGORY_ID
+from stages.sim.scene import Scene
 
 EPISODE_LIMIT_S = 500.0  # ObjectNav's budget in `real`: 500 s of sim time
 DEFAULT_LIMITS = RobotLimits()

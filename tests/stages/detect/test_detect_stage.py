@@ -12,14 +12,13 @@ from pipeline.stage import Received, received
 from shm import ArraySpec, MessageSpec
 from shm.layout import CellLayout
 from stages.common import messages as m
+from tests.stages.builders import CAMERA, LIMITS
 from stages.detect.base import Detections
 from stages.detect.semantic import SemanticParams
 from stages.detect.stage import DetectParams, DetectStage
-from stages.sim.scene import CATEGORY_ID
+from stages.common.categories import CATEGORY_ID
 
 H, W, K = 24, 32, 4
-CAMERA = m.CameraMeta(hfov_deg=79.0, height=0.88, min_depth=0.5, max_depth=5.0)
-LIMITS = m.LimitsMeta(v_max=0.25, w_max=0.52, radius=0.18)
 
 
 def obs(index: int, category: str) -> Received:

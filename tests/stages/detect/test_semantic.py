@@ -8,7 +8,7 @@ import pytest
 from pipeline.errors import UserError
 from stages.detect.base import FrameInput
 from stages.detect.semantic import SemanticDetector, SemanticParams
-from stages.sim.scene import CATEGORY_ID
+from stages.common.categories import CATEGORY_ID
 
 
 def frame(size: int = 40, dist: float = 2.0) -> FrameInput:

@@ -11,11 +11,10 @@ import pytest
 from pipeline.stage import Received, received
 from shm.layout import CellLayout
 from stages.common import messages as m
+from tests.stages.builders import CAMERA, LIMITS
 from stages.mapping.stage import MapperParams, MapperStage
 
 H, W, K, S, F = 60, 80, 2, 400, 8
-CAMERA = m.CameraMeta(hfov_deg=79.0, height=0.88, min_depth=0.5, max_depth=5.0, floor_y=0.0)
-LIMITS = m.LimitsMeta(v_max=0.25, w_max=0.52, radius=0.18)
 OBJECTS_META_MAX = 8192
 
 
