@@ -9,11 +9,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stages.common.categories import CATEGORIES, CATEGORY_ID
 from stages.detect.base import Detections, box_iou, boxes_of_instances
 from stages.sim.assets.catalogue import Model
 from stages.sim.kinematics import Pose
 from stages.sim.render import FLAT, CameraConfig, Frame, Renderer, ShadingConfig
-from stages.common.categories import CATEGORIES, CATEGORY_ID
 from stages.sim.scenegen import generate_scene
 from stages.sim.scenes import navgrid_of
 

@@ -17,8 +17,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.errors import UserError
-from stages.detect.base import Detections, FrameInput, boxes_of_instances
 from stages.common.categories import CATEGORIES
+from stages.detect.base import Detections, FrameInput, boxes_of_instances
 
 
 class SemanticParams(BaseModel):

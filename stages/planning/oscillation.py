@@ -1,6 +1,6 @@
 """The oscillation watchdog: a robot turning left, right, left, ... without getting anywhere.
 
-RTNav's watchdog (ANCHORS sec. 1): 6 of the last 8 actions are left/right flips, for 5 s. Our agent
+RTNav's watchdog (the seed paper's reference agent): 6 of the last 8 actions are left/right flips, for 5 s. Our agent
 commands velocities, not discrete actions, so a "turn" here is a run of decision steps in which the
 yaw moves one way faster than `min_rate_deg_s` (a new turn starts when the direction changes, or
 after `gap_s` without turning); a flip is a turn against the previous one's direction. Turns older
@@ -14,29 +14,31 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
 from itertools import pairwise
+
+from pydantic import BaseModel, ConfigDict, Field
 
 from stages.common.robot import wrap
 
 
-@dataclass(frozen=True)
-class OscillationConfig:
-    window: int = 8
-    flips: int = 6
-    hold_s: float = 5.0
-    min_rate_deg_s: float = 5.0
-    gap_s: float = 1.0
-    memory_s: float = 15.0
-    max_travel_m: float = 0.5
+class OscillationConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    window: int = Field(default=8, ge=2)
+    flips: int = Field(default=6, ge=1)
+    hold_s: float = Field(default=5.0, ge=0)
+    min_rate_deg_s: float = Field(default=5.0, gt=0)
+    gap_s: float = Field(default=1.0, gt=0)
+    memory_s: float = Field(default=15.0, gt=0)
+    max_travel_m: float = Field(default=0.5, ge=0)
 
 
 class OscillationWatchdog:
     """Feed it the pose at every decision step; `update` is True once the robot has oscillated for
     `hold_s`, after which it starts over (so one oscillation is reported once)."""
 
-    def __init__(self, cfg: OscillationConfig = OscillationConfig()) -> None:
-        self.cfg = cfg
+    def __init__(self, cfg: OscillationConfig | None = None) -> None:
+        self.cfg = cfg or OscillationConfig()
         self.reset()
 
     def reset(self) -> None:

@@ -1,8 +1,8 @@
-"""RTNav's decision logic (seed paper sec. III-IV; ANCHORS sec. 1), without the runtime.
+"""RTNav's decision logic (seed paper sec. III-IV), without the runtime.
 
-One `tick(view)` per decision-loop step (~20 Hz): it never waits for the VLM. Slow questions go
+One `tick(view)` per decision-loop step (~10-20 Hz): it never waits for the VLM. Slow questions go
 out as requests and their answers fold in whenever they arrive; meanwhile the fast fallbacks
-decide. The phases of an episode:
+decide. The phases of an episode (`state.Phase`; each has its own state, made on entering it):
 
 - synonyms (beside the spin, when the planner has a `ranker`): the VLM proposes up to two aliases
   of the target, the ranker (MiniLM, `synonyms.py`) picks the detector's labels nearest to them, the
@@ -12,7 +12,7 @@ decide. The phases of an episode:
 - explore: follow a frontier; a new one is chosen only when a replan is needed (reached, gone,
   unreachable), by the fallback score (distance - 1.5 x heading alignment) at once and by the VLM
   when it answers; frontiers that failed twice within 1 m are banned;
-- verify (beside explore): each candidate of the target's labels goes to the VLM once it is
+- verify (beside every phase): each candidate of the target's labels goes to the VLM once it is
   confirmed; accepted above the backend's threshold, rejected (confidently, p_yes <= 0.5) three
   times means blacklisted; a target accepted from 3 m or more is provisional until verified again
   within 3 m;
@@ -24,7 +24,9 @@ decide. The phases of an episode:
   and lifts the bans (the paper clears the explored area), and a second time with none means the
   reachable space is explored: stop (end reason `explored`).
 
-Every decision is returned as a record (time, kind, reason, inputs) for `decisions.jsonl`.
+Every decision is returned as a record (time, kind, reason, inputs) for `decisions.jsonl`; a
+phase change is recorded by the one function that makes it (`_enter`), with `phase` the phase
+entered and `from` the one left.
 """
 
 from __future__ import annotations
@@ -34,35 +36,63 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from pydantic import BaseModel, ConfigDict, Field
+
 from stages.common import messages as m
 from stages.common.robot import heading_to, wrap
-from stages.planning.oscillation import OscillationWatchdog
+from stages.planning.oscillation import OscillationConfig, OscillationWatchdog
+from stages.planning.state import (
+    Approaching,
+    Exploring,
+    FrontierFailure,
+    GiveUp,
+    Phase,
+    PhaseState,
+    Point,
+    ProgressWatchdog,
+    Spinning,
+    Stopped,
+    Target,
+    Verdict,
+    dist,
+)
 
-Point = tuple[float, float]
 
+class PolicyConfig(BaseModel):
+    """Every number the policy decides by; the planner stage's `policy` param."""
 
-@dataclass(frozen=True)
-class PolicyConfig:
-    accept_p_yes: float = 0.9  # the paper's, for a large VLM; set per backend in the graph
-    reject_p_yes: float = 0.5  # a rejection at or below this counts against the object
-    blacklist_after: int = 3
-    provisional_m: float = 3.0  # accepted from this far or more: verify again within it
-    spin_rad: float = 2 * math.pi  # 12 x 30 deg
-    keep_frontier_m: float = 0.5  # the current frontier survives a new list within this
-    reached_m: float = 0.5
-    ban_after: int = 2  # failures of a frontier within ban_radius_m
-    ban_radius_m: float = 1.0
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    accept_p_yes: float = Field(default=0.9, ge=0, le=1)  # the paper's, for a large VLM; set per backend
+    reject_p_yes: float = Field(default=0.5, ge=0, le=1)  # a rejection at or below this counts against it
+    blacklist_after: int = Field(default=3, ge=1)
+    provisional_m: float = Field(default=3.0, ge=0)  # accepted from this far or more: verify again within it
+    reask_closer_m: float = Field(default=1.0, ge=0)  # the same evidence is asked about again only this much closer
+    verify_retry_s: float = Field(default=2.0, ge=0)  # an unanswered verification is asked again after this
+    spin_rad: float = Field(default=2 * math.pi, gt=0)  # 12 x 30 deg
+    max_spins: int = Field(default=2, ge=1)  # looks around (the first included) before `explored`
+    keep_frontier_m: float = Field(default=0.5, ge=0)  # the current frontier survives a new list within this
+    reached_m: float = Field(default=0.5, gt=0)
+    ban_after: int = Field(default=2, ge=1)  # failures of a frontier within ban_radius_m
+    ban_radius_m: float = Field(default=1.0, ge=0)
     heading_weight: float = 1.5
-    stop_radius_m: float = 0.5  # from the target's goal point (its surface): view points lie within 1 m of the object
-    stall_radius_m: float = 1.2
-    stall_s: float = 5.0
-    progress_m: float = 0.15
-    progress_s: float = 20.0
-    no_frontier_s: float = 5.0
-    verify_deadline_s: float = 8.0
-    choose_deadline_s: float = 4.0
-    max_choices: int = 8
-    synonyms_deadline_s: float = 10.0
+    context_radius_m: float = Field(default=2.0, ge=0)  # objects this near are named in a question
+    ahead_deg: float = Field(default=30.0, ge=0, le=180)  # a frontier's direction in words: ahead within this,
+    behind_deg: float = Field(default=135.0, ge=0, le=180)  # behind beyond this, left or right between
+    # from the target's goal point (its surface): view points lie within 1 m of the object; chosen on val_mini
+    stop_radius_m: float = Field(default=0.5, gt=0)
+    stall_radius_m: float = Field(default=1.2, gt=0)
+    stall_s: float = Field(default=5.0, ge=0)
+    goal_moved_m: float = Field(default=0.2, ge=0)  # a target's goal point moving farther is a new goal
+    progress_m: float = Field(default=0.15, gt=0)
+    progress_s: float = Field(default=20.0, gt=0)
+    oscillation: OscillationConfig = OscillationConfig()
+    no_frontier_s: float = Field(default=5.0, ge=0)
+    verify_deadline_s: float = Field(default=8.0, gt=0)
+    choose_deadline_s: float = Field(default=4.0, gt=0)
+    max_choices: int = Field(default=8, ge=2)
+    synonyms_deadline_s: float = Field(default=10.0, gt=0)
+    answer_grace_s: float = Field(default=2.0, ge=0)  # a request is forgotten this long after its deadline
 
 
 @dataclass
@@ -102,49 +132,67 @@ class Decision:
 
 # aliases -> the detector labels nearest to them (best first), for the VLM to confirm
 Ranker = Callable[[list[str]], list[str]]
-
-
-def _dist(a: Point, b: Point) -> float:
-    return math.hypot(a[0] - b[0], a[1] - b[1])
+Records = list[dict[str, Any]]
 
 
 class RtnavPolicy:
     def __init__(self, cfg: PolicyConfig | None = None, ranker: Ranker | None = None):
         self.ranker = ranker
-        self.queries_out: list[str] | None = None
         self.cfg = cfg or PolicyConfig()
         self.index: int | None = None
         self.pending: dict[int, Request] = {}  # request id -> what it asked
         self.next_id = 0  # request ids stay unique over the run, so a late answer is never misread
-        self.choose_pending = False
 
     # ---- episode state ---------------------------------------------------------------------------
     def _reset(self, view: View) -> None:
         self.index = view.index
-        self.phase = "spin"
-        self.spun = 0.0
-        self.last_yaw = view.pose[2]
+        self.state: PhaseState = Spinning(view.pose[2])
         self.spins = 1
         self.goal_id = 0
         self.goal = m.GoalMeta(index=view.index, id=0, kind="spin", reason="start: look around")
-        self.frontier: Point | None = None
         self.failures: list[Point] = []
         self.banned: list[Point] = []
         self.pending.clear()
-        self.choose_pending = False
-        self.verdicts: dict[int, dict[str, Any]] = {}  # object id -> rejections, accepted, distance
-        self.target: m.MapObject | None = None
-        self.target_provisional = False
-        self.progress_anchor = (view.now_s, view.pose[:2])
-        self.no_frontier_since: float | None = None
-        self.near_since: float | None = None
-        self.stopped = False
+        self.verdicts: dict[int, Verdict] = {}  # object id -> what was concluded about it
+        self.accepted: Target | None = None
         self.nav_seen: tuple[int, str] | None = None
-        self.oscillation = OscillationWatchdog()
+        self.queries_out: list[str] | None = None
 
-    def _record(self, out: list[dict[str, Any]], view: View, kind: str, reason: str, **inputs: Any) -> None:
+    @property
+    def phase(self) -> Phase:
+        return self.state.phase
+
+    @property
+    def stopped(self) -> bool:
+        return self.state.phase is Phase.STOPPED
+
+    @property
+    def target(self) -> m.MapObject | None:
+        return self.accepted.obj if self.accepted is not None else None
+
+    @property
+    def target_provisional(self) -> bool:
+        return self.accepted is not None and self.accepted.provisional
+
+    @property
+    def choose_pending(self) -> bool:
+        return any(r.kind == "choose" for r in self.pending.values())
+
+    def _record(self, out: Records, view: View, kind: str, reason: str, **inputs: Any) -> None:
         out.append({"t": round(view.now_s, 3), "index": view.index, "phase": self.phase, "kind": kind,
                     "reason": reason, **inputs})
+
+    def _enter(self, out: Records, view: View, state: PhaseState, kind: str, reason: str, **inputs: Any) -> None:
+        """The one way to change phase: the new phase's fresh state, and the decision recorded."""
+        left, self.state = self.phase, state
+        self._record(out, view, kind, reason, **{"from": left}, **inputs)
+
+    def _watchdog(self, view: View) -> ProgressWatchdog:
+        return ProgressWatchdog(view.now_s, view.pose[:2], self.cfg.progress_m, self.cfg.progress_s)
+
+    def _explore_state(self, view: View, no_frontier_since: float | None = None) -> Exploring:
+        return Exploring(self._watchdog(view), OscillationWatchdog(self.cfg.oscillation),
+                         no_frontier_since=no_frontier_since)
 
     def _set_goal(self, view: View, kind: str, reason: str, point: Point | None = None,
                   tolerance: float = 0.1) -> None:
@@ -153,9 +201,12 @@ class RtnavPolicy:
         self.goal = m.GoalMeta(index=view.index, id=self.goal_id, kind=kind, x=x, z=z, tolerance_m=tolerance,
                                reason=reason)
 
+    def _verdict(self, oid: int) -> Verdict:
+        return self.verdicts.setdefault(oid, Verdict())
+
     # ---- the loop ----------------------------------------------------------------------------------
     def tick(self, view: View) -> Decision:
-        records: list[dict[str, Any]] = []
+        records: Records = []
         requests: list[Request] = []
         if view.index != self.index:
             self._reset(view)
@@ -172,156 +223,151 @@ class RtnavPolicy:
         self.queries_out = None
         self._fold_answers(view, requests, records)
         self._verify_candidates(view, requests, records)
-        if self.phase == "spin":
-            self._spin(view, records)
-        if self.phase == "explore" and self.target is not None:
-            self.phase = "approach"
-            self.progress_anchor = (view.now_s, view.pose[:2])
-            self._record(records, view, "approach", "target accepted", object=self.target.id,
-                         label=self.target.label, provisional=self.target_provisional)
-        if self.phase == "approach":
-            self._approach(view, requests, records)
-        elif self.phase == "explore":
-            self._explore(view, requests, records)
+        if isinstance(self.state, Spinning):
+            self._spin(view, self.state, records)
+        if isinstance(self.state, Exploring) and self.accepted is not None:
+            self._enter(records, view, Approaching(self._watchdog(view)), "approach", "target accepted",
+                        object=self.accepted.obj.id, label=self.accepted.obj.label,
+                        provisional=self.accepted.provisional)
+        if isinstance(self.state, Approaching):
+            self._approach(view, self.state, records)
+        elif isinstance(self.state, Exploring):
+            self._explore(view, self.state, requests, records)
         return Decision(self.goal, requests, records, self.queries_out)
 
-    def _spin(self, view: View, records: list[dict[str, Any]]) -> None:
+    def _spin(self, view: View, spin: Spinning, records: Records) -> None:
         yaw = view.pose[2]
-        self.spun += abs(wrap(yaw - self.last_yaw))
-        self.last_yaw = yaw
+        spin.turned += abs(wrap(yaw - spin.last_yaw))
+        spin.last_yaw = yaw
         if self.goal.kind != "spin":
             self._set_goal(view, "spin", "look around")
-        if self.spun >= self.cfg.spin_rad:
-            self.phase = "explore"
-            self.frontier = None
-            self.progress_anchor = (view.now_s, view.pose[:2])
-            self._record(records, view, "spin_done", f"turned {math.degrees(self.spun):.0f} deg")
+        if spin.turned >= self.cfg.spin_rad:
+            self._enter(records, view, self._explore_state(view, spin.no_frontier_since), "spin_done",
+                        f"turned {math.degrees(spin.turned):.0f} deg")
 
     # ---- exploring ---------------------------------------------------------------------------------
     def _usable(self, frontiers: list[Point]) -> list[Point]:
-        return [f for f in frontiers if all(_dist(f, b) > self.cfg.ban_radius_m for b in self.banned)]
+        return [f for f in frontiers if all(dist(f, b) > self.cfg.ban_radius_m for b in self.banned)]
 
     def _fallback(self, view: View, frontiers: list[Point]) -> Point:
         x, z, yaw = view.pose
 
         def score(f: Point) -> float:
-            d = _dist((x, z), f)
+            d = dist((x, z), f)
             align = math.cos(wrap(heading_to(f[0] - x, f[1] - z) - yaw))
             return d - self.cfg.heading_weight * align
 
         return min(frontiers, key=score)
 
-    def _fail_frontier(self, view: View, records: list[dict[str, Any]], why: str) -> None:
-        f = self.frontier
+    def _fail_frontier(self, view: View, ex: Exploring, records: Records, why: FrontierFailure) -> None:
+        f = ex.frontier
         if f is None:
             return
         self.failures.append(f)
-        near = sum(_dist(f, g) <= self.cfg.ban_radius_m for g in self.failures)
-        if near >= self.cfg.ban_after or why in ("no progress", "oscillation"):
+        near = sum(dist(f, g) <= self.cfg.ban_radius_m for g in self.failures)
+        if near >= self.cfg.ban_after or why.bans_at_once:
             self.banned.append(f)
-            self._record(records, view, "ban", why, frontier=list(f), failures=near)
+            self._record(records, view, "ban", why.value, frontier=list(f), failures=near)
         else:
-            self._record(records, view, "fail", why, frontier=list(f), failures=near)
-        self.frontier = None
+            self._record(records, view, "fail", why.value, frontier=list(f), failures=near)
+        ex.frontier = None
 
-    def _explore(self, view: View, requests: list[Request], records: list[dict[str, Any]]) -> None:
+    def _explore(self, view: View, ex: Exploring, requests: list[Request], records: Records) -> None:
         cfg = self.cfg
         usable = self._usable(view.frontiers)
         pos = view.pose[:2]
         nav = view.nav
-        if self.frontier is not None:
+        if ex.frontier is not None:
             if nav is not None and nav.goal_id == self.goal.id and nav.state == "unreachable":
-                self._fail_frontier(view, records, "unreachable")
-            elif _dist(pos, self.frontier) <= cfg.reached_m or (nav is not None and nav.goal_id == self.goal.id
-                                                                 and nav.state == "arrived"):
-                self._record(records, view, "reached", "frontier reached", frontier=list(self.frontier))
-                self.frontier = None
-            elif not any(_dist(self.frontier, f) <= cfg.keep_frontier_m for f in usable):
-                self._record(records, view, "gone", "frontier no longer on the map", frontier=list(self.frontier))
-                self.frontier = None
-        if self.oscillation.update(view.now_s, *view.pose) and self.frontier is not None:
-            self._fail_frontier(view, records, "oscillation")
-        t0, p0 = self.progress_anchor
-        if _dist(pos, p0) >= cfg.progress_m:
-            self.progress_anchor = (view.now_s, pos)
-        elif view.now_s - t0 >= cfg.progress_s and self.frontier is not None:
-            self._fail_frontier(view, records, "no progress")
-            self.progress_anchor = (view.now_s, pos)
+                self._fail_frontier(view, ex, records, FrontierFailure.UNREACHABLE)
+            elif dist(pos, ex.frontier) <= cfg.reached_m or (nav is not None and nav.goal_id == self.goal.id
+                                                              and nav.state == "arrived"):
+                self._record(records, view, "reached", "frontier reached", frontier=list(ex.frontier))
+                ex.frontier = None
+            elif not any(dist(ex.frontier, f) <= cfg.keep_frontier_m for f in usable):
+                self._record(records, view, "gone", "frontier no longer on the map", frontier=list(ex.frontier))
+                ex.frontier = None
+        if ex.oscillation.update(view.now_s, *view.pose) and ex.frontier is not None:
+            self._fail_frontier(view, ex, records, FrontierFailure.OSCILLATION)
+        if ex.progress.stalled(view.now_s, pos) and ex.frontier is not None:
+            self._fail_frontier(view, ex, records, FrontierFailure.NO_PROGRESS)
+            ex.progress.restart(view.now_s, pos)
         usable = self._usable(view.frontiers)  # again: a frontier may have been banned just now
         if not usable:
-            self.no_frontier_since = self.no_frontier_since if self.no_frontier_since is not None else view.now_s
-            if view.now_s - self.no_frontier_since >= cfg.no_frontier_s:
-                if self.spins >= 2:
+            ex.no_frontier_since = ex.no_frontier_since if ex.no_frontier_since is not None else view.now_s
+            if view.now_s - ex.no_frontier_since >= cfg.no_frontier_s:
+                if self.spins >= cfg.max_spins:
                     if not self._retry_target(view, records):
                         self._stop(view, records, "explored", "no reachable frontier left after spinning again")
                 else:
                     self.spins += 1
-                    self.phase, self.spun, self.last_yaw = "spin", 0.0, view.pose[2]
                     self.banned, self.failures = [], []  # a fresh look: every frontier gets another chance
-                    self._record(records, view, "spin", "no frontier for 5 s: look around again, bans lifted")
-            elif self.goal.kind != "idle" and self.frontier is None:
+                    self._enter(records, view, Spinning(view.pose[2], no_frontier_since=ex.no_frontier_since),
+                                "spin", f"no frontier for {cfg.no_frontier_s:.0f} s: look around again, bans lifted")
+            elif self.goal.kind != "idle" and ex.frontier is None:
                 self._set_goal(view, "idle", "no frontier yet")
             return
-        self.no_frontier_since = None
-        if self.frontier is None:
-            self.frontier = self._fallback(view, usable)
-            self._set_goal(view, "point", "fallback: distance - 1.5 x heading", self.frontier, cfg.reached_m / 2)
-            self._record(records, view, "frontier", "fallback", frontier=list(self.frontier), candidates=len(usable))
+        ex.no_frontier_since = None
+        if ex.frontier is None:
+            ex.frontier = self._fallback(view, usable)
+            self._set_goal(view, "point", f"fallback: distance - {cfg.heading_weight:g} x heading", ex.frontier,
+                           cfg.reached_m / 2)
+            self._record(records, view, "frontier", "fallback", frontier=list(ex.frontier), candidates=len(usable))
             if len(usable) > 1 and not self.choose_pending:
-                cands = sorted(usable, key=lambda f: _dist(pos, f))[: cfg.max_choices]
+                cands = sorted(usable, key=lambda f: dist(pos, f))[: cfg.max_choices]
                 self._ask(requests, "choose", [self._describe_frontier(view, f) for f in cands], cands,
                           view.now_s + cfg.choose_deadline_s)
-                self.choose_pending = True
+
+    def _nearby_labels(self, view: View, at: Point, exclude: int | None = None) -> list[str]:
+        return sorted({o.label for o in view.objects if o.id != exclude
+                       and dist((o.centroid[0], o.centroid[2]), at) < self.cfg.context_radius_m})
 
     def _describe_frontier(self, view: View, f: Point) -> str:
         x, z, yaw = view.pose
-        near = sorted({o.label for o in view.objects if _dist((o.centroid[0], o.centroid[2]), f) < 2.0})
+        near = self._nearby_labels(view, f)
         side = wrap(heading_to(f[0] - x, f[1] - z) - yaw)
-        where = "ahead" if abs(side) < math.radians(30) else ("to the left" if side > 0 else "to the right")
-        if abs(side) > math.radians(135):
+        where = "ahead" if abs(side) < math.radians(self.cfg.ahead_deg) else ("to the left" if side > 0
+                                                                              else "to the right")
+        if abs(side) > math.radians(self.cfg.behind_deg):
             where = "behind"
         seen = f", near {', '.join(near)}" if near else ", nothing recognised near it"
-        return f"an unexplored opening {_dist((x, z), f):.1f} m {where}{seen}"
+        return f"an unexplored opening {dist((x, z), f):.1f} m {where}{seen}"
 
     # ---- verifying and approaching ---------------------------------------------------------------
     def _candidates(self, view: View) -> list[m.MapObject]:
         labels = set(view.target_labels)
         return [o for o in view.objects if o.label in labels and not o.blacklisted and o.goal is not None]
 
-    def _verify_candidates(self, view: View, requests: list[Request], records: list[dict[str, Any]]) -> None:
+    def _verify_candidates(self, view: View, requests: list[Request], records: Records) -> None:
+        cfg = self.cfg
         pos = view.pose[:2]
         asked = {r.object_id for r in self.pending.values() if r.kind == "verify"}
         for o in self._candidates(view):
             v = self._verdict(o.id)
-            if o.id in asked or v["rejections"] >= self.cfg.blacklist_after or view.now_s < v["retry_at"]:
+            if o.id in asked or v.rejections >= cfg.blacklist_after or view.now_s < v.retry_at:
                 continue
-            d = _dist(pos, o.goal)
+            d = dist(pos, o.goal)
             recheck = (self.target is not None and self.target.id == o.id and self.target_provisional
-                       and d < self.cfg.provisional_m and v["asked_m"] >= self.cfg.provisional_m)
-            if v["accepted_at_m"] is not None and not recheck:
+                       and d < cfg.provisional_m and v.asked_m >= cfg.provisional_m)
+            if v.accepted_at_m is not None and not recheck:
                 continue
             if not (o.confirmed or recheck):
                 continue
             # the same question to a model at temperature 0 gets the same answer: ask again only
             # with more evidence (new views) or from much closer
-            if not recheck and v["asked_views"] and o.n_views <= v["asked_views"] and d > v["asked_m"] - 1.0:
+            if not recheck and v.asked_views and o.n_views <= v.asked_views and d > v.asked_m - cfg.reask_closer_m:
                 continue
-            v["asked_views"], v["asked_m"] = o.n_views, d
-            others = sorted({p.label for p in view.objects if p.id != o.id
-                             and _dist((p.centroid[0], p.centroid[2]), (o.centroid[0], o.centroid[2])) < 2.0})
+            v.asked_views, v.asked_m = o.n_views, d
+            others = self._nearby_labels(view, (o.centroid[0], o.centroid[2]), exclude=o.id)
             desc = (f"a {o.label} (detector score {o.score:.2f}, seen in {o.n_views} views) {d:.1f} m away"
                     + (f"; near it: {', '.join(others)}" if others else ""))
-            self._ask(requests, "verify", [desc], [o.goal], view.now_s + self.cfg.verify_deadline_s,
+            self._ask(requests, "verify", [desc], [o.goal], view.now_s + cfg.verify_deadline_s,
                       object_id=o.id, distance_m=d)
             asked.add(o.id)
-            self._record(records, view, "verify", "recheck within 3 m" if recheck else "candidate confirmed",
-                         object=o.id, label=o.label, distance_m=round(d, 2))
+            self._record(records, view, "verify", f"recheck within {cfg.provisional_m:g} m" if recheck
+                         else "candidate confirmed", object=o.id, label=o.label, distance_m=round(d, 2))
 
-    def _verdict(self, oid: int) -> dict[str, Any]:
-        return self.verdicts.setdefault(oid, {"rejections": 0, "accepted_at_m": None, "asked_views": 0,
-                                              "asked_m": math.inf, "retry_at": -math.inf})
-
-    def _fold_answers(self, view: View, requests: list[Request], records: list[dict[str, Any]]) -> None:
+    def _fold_answers(self, view: View, requests: list[Request], records: Records) -> None:
         for a in view.answers:
             req = self.pending.pop(a.id, None)
             if req is None or a.index != view.index:
@@ -329,13 +375,12 @@ class RtnavPolicy:
             if req.kind == "synonyms":
                 self._fold_synonyms(view, req, a, requests, records)
             elif req.kind == "choose":
-                self.choose_pending = False
                 self._fold_choice(view, req, a, records)
             elif req.kind == "verify":
                 self._fold_verdict(view, req, a, records)
 
     def _fold_synonyms(self, view: View, req: Request, a: m.VlmAnswerMeta, requests: list[Request],
-                       records: list[dict[str, Any]]) -> None:
+                       records: Records) -> None:
         if a.error is not None:  # no synonyms then: the detector keeps its own matching of the name
             self._record(records, view, "synonyms_ignored", a.error, request=a.id)
             return
@@ -350,114 +395,112 @@ class RtnavPolicy:
         self._record(records, view, "synonyms", "confirmed", labels=a.synonyms, candidates=req.candidates,
                      probs=a.probs)
 
-    def _fold_choice(self, view: View, req: Request, a: m.VlmAnswerMeta, records: list[dict[str, Any]]) -> None:
+    def _fold_choice(self, view: View, req: Request, a: m.VlmAnswerMeta, records: Records) -> None:
         if a.error is not None or a.choice is None or not 0 <= a.choice < len(req.points):
             self._record(records, view, "choice_ignored", a.error or "no choice", request=a.id)
             return
         chosen = req.points[a.choice]
         usable = self._usable(view.frontiers)
-        if self.phase != "explore" or not any(_dist(chosen, f) <= self.cfg.keep_frontier_m for f in usable):
+        ex = self.state
+        if not isinstance(ex, Exploring) or not any(dist(chosen, f) <= self.cfg.keep_frontier_m for f in usable):
             self._record(records, view, "choice_stale", "the chosen frontier is gone", request=a.id)
             return
-        if self.frontier is None or _dist(chosen, self.frontier) > self.cfg.keep_frontier_m:
-            self.frontier = chosen
+        if ex.frontier is None or dist(chosen, ex.frontier) > self.cfg.keep_frontier_m:
+            ex.frontier = chosen
             self._set_goal(view, "point", "VLM choice", chosen, self.cfg.reached_m / 2)
         self._record(records, view, "frontier", "VLM choice", frontier=list(chosen), probs=a.probs,
                      latency_ms=a.latency_ms)
 
-    def _fold_verdict(self, view: View, req: Request, a: m.VlmAnswerMeta, records: list[dict[str, Any]]) -> None:
+    def _fold_verdict(self, view: View, req: Request, a: m.VlmAnswerMeta, records: Records) -> None:
         oid = req.object_id
         assert oid is not None
         v = self._verdict(oid)
         if a.error is not None or a.p_yes is None:  # never read as yes: asked again a little later
-            v["asked_views"], v["retry_at"] = 0, view.now_s + 2.0
+            v.asked_views, v.retry_at = 0, view.now_s + self.cfg.verify_retry_s
             self._record(records, view, "verdict_ignored", a.error or "no p_yes", object=oid)
             return
         obj = next((o for o in view.objects if o.id == oid), None)
         if a.p_yes >= self.cfg.accept_p_yes and obj is not None:
-            v["accepted_at_m"] = req.distance_m
+            v.accepted_at_m = req.distance_m
             provisional = req.distance_m >= self.cfg.provisional_m
-            if self.target is None or self.target.id == oid:
-                self.target, self.target_provisional = obj, provisional
+            if self.accepted is None or self.accepted.obj.id == oid:
+                self.accepted = Target(obj, provisional)
             self._record(records, view, "accept", f"p_yes {a.p_yes:.2f}", object=oid, provisional=provisional,
                          distance_m=round(req.distance_m, 2), p_yes=a.p_yes, point=list(req.points[0]))
             return
         if a.p_yes <= self.cfg.reject_p_yes:
-            v["rejections"] += 1
+            v.rejections += 1
+        reject = dict(object=oid, rejections=v.rejections, p_yes=a.p_yes, point=list(req.points[0]))
         if self.target is not None and self.target.id == oid:
-            self.target = None  # a provisional target not confirmed up close: back to exploring
-            self.phase = "explore"
-            self.frontier = None
-        self._record(records, view, "reject", f"p_yes {a.p_yes:.2f}", object=oid, rejections=v["rejections"],
-                     p_yes=a.p_yes, point=list(req.points[0]))
+            # a provisional target not confirmed up close: back to exploring
+            self.accepted = None
+            self._enter(records, view, self._explore_state(view), "reject", f"p_yes {a.p_yes:.2f}", **reject)
+        else:
+            self._record(records, view, "reject", f"p_yes {a.p_yes:.2f}", **reject)
 
-    def _approach(self, view: View, requests: list[Request], records: list[dict[str, Any]]) -> None:
-        assert self.target is not None
-        cur = next((o for o in view.objects if o.id == self.target.id), None)
+    def _approach(self, view: View, ap: Approaching, records: Records) -> None:
+        cfg = self.cfg
+        assert self.accepted is not None
+        cur = next((o for o in view.objects if o.id == self.accepted.obj.id), None)
         if cur is None or cur.blacklisted or cur.goal is None:
-            self._record(records, view, "target_lost", "the target left the object graph", object=self.target.id)
-            self.target, self.phase, self.frontier = None, "explore", None
+            lost = self.accepted.obj.id
+            self.accepted = None
+            self._enter(records, view, self._explore_state(view), "target_lost", "the target left the object graph",
+                        object=lost)
             return
-        self.target = cur
+        self.accepted.obj = cur
         goal = cur.goal
-        d = _dist(view.pose[:2], goal)
-        if self.goal.kind != "point" or _dist((self.goal.x, self.goal.z), goal) > 0.2:
-            self._set_goal(view, "point", f"approach {cur.label}", goal, self.cfg.stop_radius_m / 2)
+        d = dist(view.pose[:2], goal)
+        if self.goal.kind != "point" or dist((self.goal.x, self.goal.z), goal) > cfg.goal_moved_m:
+            self._set_goal(view, "point", f"approach {cur.label}", goal, cfg.stop_radius_m / 2)
         if view.nav is not None and view.nav.goal_id == self.goal.id and view.nav.state == "unreachable":
             self._give_up_target(view, records, cur, "target_unreachable", "no path to the target")
             return
-        t0, p0 = self.progress_anchor
-        if _dist(view.pose[:2], p0) >= self.cfg.progress_m:
-            self.progress_anchor = (view.now_s, view.pose[:2])
-        elif view.now_s - t0 >= self.cfg.progress_s and d > self.cfg.stall_radius_m:
+        if ap.progress.stalled(view.now_s, view.pose[:2]) and d > cfg.stall_radius_m:
             self._give_up_target(view, records, cur, "target_stuck",
-                                 f"no progress towards it in {self.cfg.progress_s:.0f} s, {d:.1f} m away")
+                                 f"no progress towards it in {cfg.progress_s:.0f} s, {d:.1f} m away")
             return
-        if self.target_provisional:
-            return  # the re-verification within 3 m decides
-        if d <= self.cfg.stop_radius_m:
+        if self.accepted.provisional:
+            return  # the re-verification within provisional_m decides
+        if d <= cfg.stop_radius_m:
             self._stop(view, records, "found", f"within {d:.2f} m of the {cur.label}")
             return
-        if d <= self.cfg.stall_radius_m:
-            self.near_since = self.near_since if self.near_since is not None else view.now_s
-            if view.now_s - self.near_since >= self.cfg.stall_s:
+        if d <= cfg.stall_radius_m:
+            ap.near_since = ap.near_since if ap.near_since is not None else view.now_s
+            if view.now_s - ap.near_since >= cfg.stall_s:
                 self._stop(view, records, "found", f"stalled {d:.2f} m from the {cur.label}")
         else:
-            self.near_since = None
+            ap.near_since = None
 
-    def _give_up_target(self, view: View, records: list[dict[str, Any]], obj: m.MapObject, kind: str,
-                        why: str) -> None:
+    def _give_up_target(self, view: View, records: Records, obj: m.MapObject, kind: str, why: str) -> None:
         """No way to the target (nav says so, or the robot got nowhere for a while): back to exploring,
-        the object counted out as if rejected three times."""
+        the object counted out as if rejected `blacklist_after` times."""
         v = self._verdict(obj.id)
-        v["rejections_before_give_up"], v["was_provisional"] = v["rejections"], self.target_provisional
-        v["rejections"] = self.cfg.blacklist_after
-        self._record(records, view, kind, why, object=obj.id)
-        self.target, self.phase, self.frontier = None, "explore", None
-        self.progress_anchor = (view.now_s, view.pose[:2])
+        v.given_up = GiveUp(v.rejections, self.target_provisional)
+        v.rejections = self.cfg.blacklist_after
+        self.accepted = None
+        self._enter(records, view, self._explore_state(view), kind, why, object=obj.id)
 
-    def _retry_target(self, view: View, records: list[dict[str, Any]]) -> bool:
+    def _retry_target(self, view: View, records: Records) -> bool:
         """Nothing left to explore: the nearest accepted target that was given up (no path then, or
         no progress) gets one more approach, on the map as it is now, before the episode ends."""
         pos = view.pose[:2]
-        given_up = [o for o in self._candidates(view) if "rejections_before_give_up" in self._verdict(o.id)
-                    and not self._verdict(o.id).get("retried")]
+        given_up = [o for o in self._candidates(view) if (v := self._verdict(o.id)).given_up is not None
+                    and not v.retried]
         if not given_up:
             return False
-        obj = min(given_up, key=lambda o: _dist(pos, o.goal))
+        obj = min(given_up, key=lambda o: dist(pos, o.goal))
         v = self._verdict(obj.id)
-        v["retried"], v["rejections"] = True, v["rejections_before_give_up"]
-        self.target, self.target_provisional = obj, v["was_provisional"]
-        self.phase, self.frontier, self.no_frontier_since = "approach", None, None
-        self.progress_anchor, self.near_since = (view.now_s, pos), None
-        self._record(records, view, "retry_target", "explored: one more approach to a target given up",
-                     object=obj.id, label=obj.label)
+        assert v.given_up is not None
+        v.retried, v.rejections = True, v.given_up.rejections
+        self.accepted = Target(obj, v.given_up.provisional)
+        self._enter(records, view, Approaching(self._watchdog(view)), "retry_target",
+                    "explored: one more approach to a target given up", object=obj.id, label=obj.label)
         return True
 
-    def _stop(self, view: View, records: list[dict[str, Any]], reason: str, why: str) -> None:
+    def _stop(self, view: View, records: Records, reason: str, why: str) -> None:
         self._set_goal(view, "stop", reason)
-        self.stopped = True
-        self._record(records, view, "stop", why, end_reason=reason)
+        self._enter(records, view, Stopped(reason), "stop", why, end_reason=reason)
 
     # ---- requests ----------------------------------------------------------------------------------
     def _ask(self, requests: list[Request], kind: str, candidates: list[str], points: list[Point],
@@ -470,7 +513,5 @@ class RtnavPolicy:
     def expire(self, now_s: float) -> None:
         """Forget requests whose answers can no longer come (past their deadline plus a grace)."""
         for rid, req in list(self.pending.items()):
-            if now_s > req.deadline_s + 2.0:
+            if now_s > req.deadline_s + self.cfg.answer_grace_s:
                 del self.pending[rid]
-                if req.kind == "choose":
-                    self.choose_pending = False

@@ -20,12 +20,7 @@ from stages.planning.synonyms import VocabularyRanker, vocabulary_of
 
 
 class PlannerParams(StageParams):
-    accept_p_yes: float = Field(default=0.9, ge=0, le=1)  # the paper's 0.90 suits a large VLM
-    reject_p_yes: float = Field(default=0.5, ge=0, le=1)
-    stop_radius_m: float = Field(default=0.5, gt=0)  # goal points measured up to ~0.5 m off (README)
-    max_choices: int = Field(default=8, ge=2)
-    verify_deadline_s: float = Field(default=8.0, gt=0)
-    choose_deadline_s: float = Field(default=4.0, gt=0)
+    policy: PolicyConfig = PolicyConfig()  # every number the decisions take; the backend's thresholds here
     # RTNav's synonyms step at each episode's start (needs the VLM and a `queries` channel to the
     # detector); `vocabulary` names the detector's label set: coco (centernet), categories
     # (semantic), open (owlv2)
@@ -49,10 +44,7 @@ class PlannerStage(Stage):
             ranker(["warm up"])  # the embedding model loads now, not on the clock
             if "queries" not in ctx.channels:
                 ctx.log.warning("synonyms: no queries channel to the detector; confirmed synonyms only logged")
-        self.policy = RtnavPolicy(PolicyConfig(accept_p_yes=p.accept_p_yes, reject_p_yes=p.reject_p_yes,
-                                               stop_radius_m=p.stop_radius_m, max_choices=p.max_choices,
-                                               verify_deadline_s=p.verify_deadline_s,
-                                               choose_deadline_s=p.choose_deadline_s), ranker)
+        self.policy = RtnavPolicy(p.policy, ranker)
         self.log: IO[str] | None = open(ctx.run_dir / "decisions.jsonl", "a") if ctx.run_dir else None  # noqa: SIM115
         self.records: list[dict] = []  # kept when there is no run folder (unit tests)
         self.outbox: list[Request] = []

@@ -17,9 +17,9 @@ import open3d as o3d
 import trimesh
 
 from pipeline.errors import UserError
+from stages.common.categories import CATEGORY_ID
 from stages.sim.assets.catalogue import categorise
 from stages.sim.assets.models import from_trimesh
-from stages.common.categories import CATEGORY_ID
 from stages.sim.scene import Room, Scene, SceneObject
 
 HEADER = "HM3D Semantic Annotations"

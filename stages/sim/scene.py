@@ -14,7 +14,6 @@ from stages.common.categories import CATEGORY_ID
 from stages.sim.assets.models import Material, TriMesh
 
 
-
 @dataclass
 class Room:
     room_id: int

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.errors import UserError
+from stages.common.categories import CATEGORY_ID
 from stages.common.navgrid import NavGrid
 from stages.common.robot import RobotLimits
 from stages.sim.assets.catalogue import categorise
@@ -17,7 +18,6 @@ from stages.sim.episodes import Episode
 from stages.sim.kinematics import DT, Command, Pose, step
 from stages.sim.metrics import EpisodeMetrics, score_episode, t_star_turn_aware
 from stages.sim.render import FLAT, CameraConfig, Frame, Renderer, ShadingConfig
-from stages.common.categories import CATEGORY_ID
 from stages.sim.scene import Scene
 
 EPISODE_LIMIT_S = 500.0  # ObjectNav's budget in `real`: 500 s of sim time

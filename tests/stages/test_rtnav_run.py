@@ -10,8 +10,8 @@ import pytest
 
 from pipeline.graph import load_doc
 from stages.sim.episodes import write_split
-from stages.sim.generate import TARGETS, generate
 from tests.pipeline.harness import Pipeline, processes_mentioning
+from tools.generate_episodes import TARGETS, generate
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).parents[2]

@@ -12,11 +12,11 @@ from pipeline.stage import Received, received
 from shm import ArraySpec, MessageSpec
 from shm.layout import CellLayout
 from stages.common import messages as m
-from tests.stages.builders import CAMERA, LIMITS
+from stages.common.categories import CATEGORY_ID
 from stages.detect.base import Detections
 from stages.detect.semantic import SemanticParams
 from stages.detect.stage import DetectParams, DetectStage
-from stages.common.categories import CATEGORY_ID
+from tests.stages.builders import CAMERA, LIMITS
 
 H, W, K = 24, 32, 4
 

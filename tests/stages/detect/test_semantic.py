@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from pipeline.errors import UserError
+from stages.common.categories import CATEGORY_ID
 from stages.detect.base import FrameInput
 from stages.detect.semantic import SemanticDetector, SemanticParams
-from stages.common.categories import CATEGORY_ID
 
 
 def frame(size: int = 40, dist: float = 2.0) -> FrameInput:

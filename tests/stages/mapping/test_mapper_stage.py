@@ -11,8 +11,8 @@ import pytest
 from pipeline.stage import Received, received
 from shm.layout import CellLayout
 from stages.common import messages as m
-from tests.stages.builders import CAMERA, LIMITS
 from stages.mapping.stage import MapperParams, MapperStage
+from tests.stages.builders import CAMERA, LIMITS
 
 H, W, K, S, F = 60, 80, 2, 400, 8
 OBJECTS_META_MAX = 8192

@@ -98,7 +98,7 @@ def test_verification_accepts_above_the_threshold_and_approach_stops_near() -> N
     assert verify.object_id == 7 and "couch" in verify.candidates[0]
     d = p.tick(view(t + 0.1, frontiers=[(5.0, 0.0)], objects=[couch], answers=[answer(verify.id, "verify", p_yes=0.8)]))
     assert p.target is None  # 0.8 < 0.9: not accepted, not a confident rejection
-    assert p.verdicts[7]["rejections"] == 0
+    assert p.verdicts[7].rejections == 0
     d = p.tick(view(t + 0.2, frontiers=[(5.0, 0.0)], objects=[couch]))
     assert not [r for r in d.requests if r.kind == "verify"]  # the same evidence: not asked again
     couch = obj(7, "couch", 0.0, -2.0, n_views=4)
@@ -121,7 +121,7 @@ def test_three_confident_rejections_blacklist_and_errors_never_count_as_yes() ->
         p.tick(view(t + 3 * k + 0.5, frontiers=[(5.0, 0.0)], objects=[couch],
                     answers=[answer(verify.id, "verify", **a)]))
         assert p.target is None
-    assert p.verdicts[7]["rejections"] == 3
+    assert p.verdicts[7].rejections == 3
     couch = obj(7, "couch", 0.0, -2.0, n_views=9)
     d = p.tick(view(t + 20, frontiers=[(5.0, 0.0)], objects=[couch]))
     assert not [r for r in d.requests if r.kind == "verify"]  # blacklisted: never asked again
@@ -208,7 +208,7 @@ def test_an_approach_that_gets_nowhere_gives_the_target_up() -> None:
     d = p.tick(view(t + 10, pose=(0.0, -0.1, 0.0), frontiers=[(5.0, 0.0)], objects=[couch]))
     assert p.phase == "approach"  # 10 s: not yet
     d = p.tick(view(t + 21, pose=(0.0, -0.1, 0.0), frontiers=[(5.0, 0.0)], objects=[couch]))
-    assert p.target is None and p.phase == "explore" and p.verdicts[7]["rejections"] == 3
+    assert p.target is None and p.phase == "explore" and p.verdicts[7].rejections == 3
     assert any(r["kind"] == "target_stuck" for r in d.records)
     # moving towards it keeps the approach going
     p = RtnavPolicy()
@@ -249,3 +249,23 @@ def test_a_target_given_up_gets_one_more_approach_before_the_episode_ends_explor
     assert p.target is None
     records = run_out(t + 22)
     assert p.stopped and p.goal.reason == "explored" and not any(r["kind"] == "retry_target" for r in records)
+
+
+def test_a_second_approach_starts_with_a_fresh_stall_timer() -> None:
+    p = RtnavPolicy()
+    t = spun(p)
+    first, second = obj(7, "couch", 0.0, -2.0), obj(8, "couch", 1.0, -1.5)
+    (verify,) = [r for r in p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[first])).requests if r.kind == "verify"]
+    p.tick(view(t + 0.1, frontiers=[(5.0, 0.0)], objects=[first], answers=[answer(verify.id, "verify", p_yes=0.95)]))
+    near = (0.0, -1.0, 0.0)  # 1.0 m from the first's goal point: inside the stall radius, outside the stop radius
+    assert p.tick(view(t + 1, near, frontiers=[(5.0, 0.0)], objects=[first])).goal.kind == "point"  # stalling since t+1
+    p.tick(view(t + 2, near, frontiers=[(5.0, 0.0)], objects=[]))  # the first leaves the object graph
+    assert p.phase == "explore" and p.target is None
+    d = p.tick(view(t + 10, near, frontiers=[(5.0, 0.0)], objects=[second]))  # 1.1 m away: near as well
+    (verify,) = [r for r in d.requests if r.kind == "verify"]
+    d = p.tick(view(t + 10.1, near, frontiers=[(5.0, 0.0)], objects=[second],
+                    answers=[answer(verify.id, "verify", p_yes=0.95)]))
+    assert p.phase == "approach" and d.goal.kind == "point"  # not stopped on the first approach's timer
+    assert p.tick(view(t + 14, near, objects=[second])).goal.kind == "point"
+    d = p.tick(view(t + 15.2, near, objects=[second]))  # its own 5 s near it
+    assert d.goal.kind == "stop" and d.goal.reason == "found" and "stalled" in d.records[-1]["reason"]

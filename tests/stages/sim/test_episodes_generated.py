@@ -10,11 +10,11 @@ import pytest
 from pipeline.errors import UserError
 from stages.oracle.controller import OracleController
 from stages.sim.episodes import read_episodes, write_split
-from stages.sim.generate import TARGETS, generate
 from stages.sim.metrics import aggregate
 from stages.sim.render import CameraConfig
 from stages.sim.scenes import cached_scene, navgrid_of
 from stages.sim.simulator import Simulator
+from tools.generate_episodes import TARGETS, generate
 
 
 @pytest.fixture(scope="module")

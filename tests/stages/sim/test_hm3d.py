@@ -9,10 +9,10 @@ import pytest
 import trimesh
 
 from pipeline.errors import UserError
+from stages.common.categories import CATEGORY_ID
 from stages.sim.hm3d import read_semantic_txt
 from stages.sim.kinematics import Pose
 from stages.sim.render import CameraConfig, Renderer
-from stages.common.categories import CATEGORY_ID
 from stages.sim.scenes import load_scene, navgrid_of
 
 PARTS = [  # name, hm3d id, colour, extents (x, y, z), centre

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from pipeline.errors import UserError
+from stages.common.categories import CATEGORY_ID
 from stages.sim.kinematics import Pose
 from stages.sim.render import CameraConfig, Renderer
-from stages.common.categories import CATEGORY_ID
 from stages.sim.scenegen import DOOR_CLEAR, DOOR_W, Wall, _split, generate_scene
 from stages.sim.scenes import load_scene, navgrid_of
 

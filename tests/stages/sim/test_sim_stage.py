@@ -13,8 +13,8 @@ from pipeline.stage import received
 from stages.common import messages as m
 from stages.common.robot import wrap
 from stages.sim.episodes import write_split
-from stages.sim.generate import TARGETS, generate
 from stages.sim.stage import SimStage
+from tools.generate_episodes import TARGETS, generate
 
 
 @pytest.fixture(scope="module")

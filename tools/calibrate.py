@@ -1,7 +1,7 @@
 """Calibrating the planner's acceptance threshold on runs of episodes not reported (`val`).
 
     python -m pipeline run profiles/rtnav.yaml --episodes data/objectnav/val/val.json.gz --limit 20 --out runs/calib
-    python -m stages.planning.calibrate runs/calib [more runs]
+    python -m tools.calibrate runs/calib [more runs]
 
 Each verification the planner folded (`accept` or `reject` in decisions.jsonl, with its p_yes and
 the candidate's point) is labelled by the episode's true goal objects (`goal_objects` in

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from stages.planning.calibrate import labelled, main, per_object, threshold_table
+from tools.calibrate import labelled, main, per_object, threshold_table
 
 
 def test_labels_thresholds_and_the_recommendation(tmp_path: Path, capsys) -> None:

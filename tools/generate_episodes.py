@@ -1,6 +1,6 @@
 """ObjectNav episodes over generated apartments, in habitat-lab's format.
 
-    python -m stages.sim.generate --seed S --scenes N --episodes-per-scene K --out DIR [--split NAME]
+    python -m tools.generate_episodes --seed S --scenes N --episodes-per-scene K --out DIR [--split NAME]
 
 Targets are HM3D's six categories. A goal's view points are the navigable cells within 1 m of the
 object's footprint (no visibility test: a stand-in for Habitat's view points, which also require
@@ -105,7 +105,7 @@ def generate(seed: int, scenes: int, per_scene: int) -> list[Episode]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m stages.sim.generate", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m tools.generate_episodes", description=__doc__.split("\n")[0])
     ap.add_argument("--seed", type=int, required=True)
     ap.add_argument("--scenes", type=int, required=True)
     ap.add_argument("--episodes-per-scene", type=int, required=True)
