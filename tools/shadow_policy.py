@@ -35,6 +35,7 @@ def policy_at(commit: str) -> Any:
     spec = importlib.util.spec_from_file_location("policy_at_commit", path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
     spec.loader.exec_module(module)
     return module
 
@@ -51,6 +52,7 @@ class Shadowed:
     def __init__(self, current: RtnavPolicy, other: Any, ignore: set[str]) -> None:
         self.current, self.other, self.ignore = current, other, ignore
         self.ticks = 0
+        self.recent: list[dict[str, Any]] = []  # the current policy's last records before a difference
         self.difference: tuple[int, dict[str, Any], dict[str, Any]] | None = None
 
     def expire(self, now_s: float) -> None:
@@ -64,6 +66,8 @@ class Shadowed:
         a, b = comparable(mine, self.ignore), comparable(theirs, self.ignore)
         if self.difference is None and a != b:
             self.difference = (self.ticks, a, b)
+        elif self.difference is None:
+            self.recent = [*self.recent, *mine.records][-8:]
         return mine
 
     def _their_view(self, view: View) -> Any:
@@ -105,7 +109,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"identical on {shadow.ticks} ticks ({rounds} rounds) against {args.against}")
         return 0
     tick, a, b = shadow.difference
-    print(f"first difference at tick {tick} of {shadow.ticks}:")
+    print(f"first difference at tick {tick} of {shadow.ticks}; the records before it:")
+    for rec in shadow.recent:
+        print(f"  {rec}")
     for key in a:
         if a[key] != b[key]:
             print(f"  {key}:\n    now:     {a[key]}\n    {args.against}: {b[key]}")
