@@ -1,4 +1,4 @@
-"""Discrete actions of synchronous agents as velocity primitives held until done (ANCHORS sec. 1).
+"""Discrete actions of synchronous agents as velocity primitives held until done (Habitat's action space).
 
 MoveForward: 0.25 m/s until 0.25 m travelled. TurnLeft/Right: 30 deg/s until 30 deg. LookUp/Down:
 30 deg/s until 30 deg. Stop ends the episode, Idle is (0, 0, 0). A primitive also ends on a stall

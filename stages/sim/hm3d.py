@@ -1,7 +1,7 @@
 """HM3D-style scenes: a `.glb` mesh plus `.semantic.glb` and `.semantic.txt`, into the same Scene.
 
 `.semantic.txt` starts with `HM3D Semantic Annotations`, then one object per line:
-`id,RRGGBB,"category",room_id`; the semantic mesh carries those colours per vertex (ANCHORS sec. 3).
+`id,RRGGBB,"category",room_id`; the semantic mesh carries those colours per vertex (the HM3D-Semantics format).
 Each triangle of the render mesh takes the instance of the nearest semantic triangle, so the two
 meshes need not share a triangulation. Categories map to ours by the same head-noun rule as the
 furniture catalogue (HM3D's "sofa" is a couch); unmapped ones (walls, floors, ...) are structure.

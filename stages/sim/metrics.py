@@ -1,4 +1,4 @@
-"""ObjectNav metrics: SR, SPL, DTG, SCT, with t* both ways (ANCHORS sec. 1).
+"""ObjectNav metrics: SR, SPL, DTG, SCT, with t* both ways (the seed paper sec. V and its appendix).
 
 - SPL = S * d0 / max(d0, P), d0 the geodesic distance at reset, P the path length travelled.
 - SCT = S * t* / max(t, t*), t the wall-clock completion time.

@@ -29,7 +29,7 @@ from stages.sim.scene import Scene
 
 @dataclass(frozen=True)
 class CameraConfig:
-    """Defaults follow HM3D-v1 (ANCHORS sec. 1); CPU graph files lower the resolution."""
+    """Defaults follow HM3D-v1 as Habitat renders it; CPU graph files lower the resolution."""
 
     width: int = 640
     height: int = 480

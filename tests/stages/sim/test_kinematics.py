@@ -1,4 +1,4 @@
-"""Kinematics and the discrete-action primitives (ANCHORS sec. 1)."""
+"""Kinematics and the discrete-action primitives."""
 
 from __future__ import annotations
 
