@@ -17,24 +17,29 @@ takes over again), a collision first means the next heading. After the last head
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+
+from pydantic import BaseModel, ConfigDict, Field
 
 from stages.common.robot import Command, Pose, wrap
 
 
-@dataclass(frozen=True)
-class EscapeConfig:
-    stuck_after: int = 8  # collided states in a row that went nowhere (~0.27 s at 30 Hz)
-    still_m: float = 0.005  # a state that moved less than this went nowhere
-    offsets_deg: tuple[float, ...] = (45.0, -45.0, 90.0, -90.0, 135.0, -135.0, 180.0)
-    free_m: float = 0.15  # driven this far without a collision: out
-    aligned_deg: float = 4.0  # turned to the probe heading within this: drive
+class EscapeConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    stuck_after: int = Field(default=8, ge=1)  # collided states in a row that went nowhere (~0.27 s at 30 Hz)
+    still_m: float = Field(default=0.005, ge=0)  # a state that moved less than this went nowhere
+    offsets_deg: tuple[float, ...] = Field(default=(45.0, -45.0, 90.0, -90.0, 135.0, -135.0, 180.0), min_length=1)
+    free_m: float = Field(default=0.15, gt=0)  # driven this far without a collision: out
+    aligned_deg: float = Field(default=4.0, gt=0)  # turned to the probe heading within this: drive
+
+
+DEFAULT_ESCAPE = EscapeConfig()
 
 
 class Escape:
     """Feed it every state (`update`); it returns the command while it is escaping, else None."""
 
-    def __init__(self, cfg: EscapeConfig = EscapeConfig()) -> None:
+    def __init__(self, cfg: EscapeConfig = DEFAULT_ESCAPE) -> None:
         self.cfg = cfg
         self.escapes = 0  # escapes begun over the stage's life
         self.reset()

@@ -1,8 +1,8 @@
 """The path follower: pure pursuit on a polyline with heading and cross-track terms.
 
-RTNav's real-robot follower (ANCHORS sec. 1): lookahead 0.3-0.9 m growing with the path ahead,
-heading gain 1.0, cross-track gain 0.75, turn in place above 50 deg of heading error, within the
-robot's speed and turn-rate limits.
+RTNav's real-robot follower: lookahead 0.3-0.9 m growing with the path ahead, heading gain 1.0,
+cross-track gain 0.75, turn in place above 50 deg of heading error, within the robot's speed and
+turn-rate limits (the sim announces them on every state, so they are arguments, not tuning).
 """
 
 from __future__ import annotations
@@ -11,22 +11,27 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from stages.common.robot import Command, Pose, heading_to, wrap
 
 Point = tuple[float, float]
 
 
-@dataclass(frozen=True)
-class FollowerConfig:
-    v_max: float = 0.25
-    w_max: float = math.radians(30)
-    lookahead_min: float = 0.3
-    lookahead_max: float = 0.9
+class FollowerConfig(BaseModel):
+    """The follower's tuning (the velocity executor's config extends it)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    lookahead_min: float = Field(default=0.3, gt=0)
+    lookahead_max: float = Field(default=0.9, gt=0)
     k_heading: float = 1.0
     k_cross: float = 0.75
-    turn_in_place: float = math.radians(50)
-    arrive_m: float = 0.1  # the end of the path is reached within this
+    turn_in_place_deg: float = Field(default=50.0, gt=0, le=180)  # heading error above which it turns in place
+    arrive_m: float = Field(default=0.1, gt=0)  # the end of the path is reached within this
+
+
+DEFAULT_FOLLOWER = FollowerConfig()
 
 
 @dataclass(frozen=True)
@@ -78,8 +83,9 @@ def along_path(path: np.ndarray, p: np.ndarray, dist: float) -> tuple[np.ndarray
     return _along(path, i, q, dist), remaining
 
 
-def track(pose: Pose, path: list[Point], cfg: FollowerConfig = FollowerConfig(), bumped: bool = False) -> Tracking:
-    """The command that follows `path` (world x, z points) from `pose`.
+def track(pose: Pose, path: list[Point], v_max: float, w_max: float, cfg: FollowerConfig = DEFAULT_FOLLOWER,
+          bumped: bool = False) -> Tracking:
+    """The command that follows `path` (world x, z points) from `pose`, within `v_max` and `w_max`.
 
     `bumped`: the robot just ran into something (it cannot back up, and a blocked step does not
     slide): turn in place towards the path just ahead, then creep along it, round the corner it was
@@ -95,17 +101,16 @@ def track(pose: Pose, path: list[Point], cfg: FollowerConfig = FollowerConfig(),
         near = _along(pts, i, q, min(remaining, cfg.lookahead_min / 2))
         err = wrap(heading_to(float(near[0] - p[0]), float(near[1] - p[1])) - pose.yaw)
         if abs(err) > math.radians(8):
-            return Tracking(Command(0.0, math.copysign(min(cfg.w_max, abs(err) / 0.2), err)), remaining, 0.0, False)
-        return Tracking(Command(cfg.v_max / 2, float(np.clip(err / 0.5, -cfg.w_max, cfg.w_max))), remaining, 0.0,
-                        False)
+            return Tracking(Command(0.0, math.copysign(min(w_max, abs(err) / 0.2), err)), remaining, 0.0, False)
+        return Tracking(Command(v_max / 2, float(np.clip(err / 0.5, -w_max, w_max))), remaining, 0.0, False)
     target = _along(pts, i, q, look)
     d = target - p
     heading_err = wrap(heading_to(float(d[0]), float(d[1])) - pose.yaw)
     left = np.array([-math.cos(pose.yaw), math.sin(pose.yaw)])  # yaw grows to the left, facing -z at 0
     cross = float(np.clip(np.dot(q - p, left), -1.0, 1.0))  # positive when the path is to the left
-    if abs(heading_err) > cfg.turn_in_place:
-        return Tracking(Command(0.0, math.copysign(cfg.w_max, heading_err)), remaining, cross, False)
+    if abs(heading_err) > math.radians(cfg.turn_in_place_deg):
+        return Tracking(Command(0.0, math.copysign(w_max, heading_err)), remaining, cross, False)
     w = cfg.k_heading * heading_err + cfg.k_cross * cross
-    w = float(np.clip(w, -cfg.w_max, cfg.w_max))
-    v = cfg.v_max * max(0.0, math.cos(heading_err)) * min(1.0, to_end / cfg.lookahead_min + 0.2)
-    return Tracking(Command(min(v, cfg.v_max), w), remaining, cross, False)
+    w = float(np.clip(w, -w_max, w_max))
+    v = v_max * max(0.0, math.cos(heading_err)) * min(1.0, to_end / cfg.lookahead_min + 0.2)
+    return Tracking(Command(min(v, v_max), w), remaining, cross, False)

@@ -58,7 +58,7 @@ def test_rtnav_with_discrete_actions_in_sync_mode(tmp_path: Path, episode_file: 
     nav = doc["stages"]["nav"]
     nav.pop("trigger")
     nav["rate_hz"] = 30
-    nav.setdefault("params", {}).update(mode="discrete", wait_for_map=True)
+    nav.setdefault("params", {})["executor"] = {"name": "discrete", "wait_for_map": True}
     path = doc["stages"]["path"]
     path.pop("trigger")  # the world waits for an action: no new state comes to trigger a plan
     path["rate_hz"] = 30  # a plan per action as soon as the map has its frame

@@ -13,7 +13,7 @@ from stages.common.robot import Command, Pose
 from stages.nav.escape import Escape, EscapeConfig
 from stages.nav.stage import NavStage
 from stages.sim.kinematics import step
-from tests.stages.nav.test_nav_stage import goal, path, state
+from tests.stages.builders import goal, path, state
 
 # a wall left of x = 2 for z < 2.5 (the sim's grid, already eroded by the radius)
 SIM_FREE = np.ones((100, 100), bool)
@@ -39,14 +39,14 @@ def drive(nav: NavStage, seconds: float) -> tuple[Pose, int, list[str]]:
 
 def test_the_follower_alone_stays_pinned_on_the_wall_the_escape_gets_it_off() -> None:
     assert SIM.navigable(2.0, 2.0) and not SIM.navigable(1.99, 2.0)
-    pinned = NavStage.for_test(dims={"P": 64})
-    pinned.escape = Escape(EscapeConfig(stuck_after=10**9))  # never: the follower as it was
+    never = {"executor": {"name": "velocity", "escape": {"stuck_after": 10**9}}}  # the follower as it was
+    pinned = NavStage.for_test(never, dims={"P": 64})
     pose, hits, _ = drive(pinned, 40.0)
     assert math.hypot(pose.x - 2.0, pose.z - 2.0) < 0.02 and hits > 1000, (pose, hits)
 
     nav = NavStage.for_test(dims={"P": 64})
     pose, hits, statuses = drive(nav, 40.0)
-    assert "escaping" in statuses and nav.escape.escapes == 1 and statuses[-1] == "arrived"
+    assert "escaping" in statuses and nav.executor.escape.escapes == 1 and statuses[-1] == "arrived"
     assert math.hypot(pose.x - PATH[-1][0], pose.z - PATH[-1][1]) < 0.15 and hits < 20, (pose, hits)
 
 

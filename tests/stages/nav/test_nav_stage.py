@@ -5,37 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.stage import received
-from stages.common import messages as m
 from stages.nav.stage import NavStage
-
-S = 200
-LIMITS = m.LimitsMeta(v_max=0.25, w_max=0.52, radius=0.18)
-
-
-def state(step: int, pose=(0.0, 0.0, 0.0, 0.0), collided: bool = False, cmd_step: int | None = None,
-          acting: bool = False):
-    meta = m.StateMeta(index=0, episode="e", step=step, scene="s", category="couch", sim_time=step / 30, done=False,
-                       cmd_step=step - 1 if cmd_step is None else cmd_step, collided=collided, acting=acting,
-                       limits=LIMITS)
-    return received({"pose": np.array(pose, np.float64)}, meta, seq=step)
-
-
-def grid(free: np.ndarray, seq: int = 1, step: int = -1):
-    return received({"navigable": free}, m.MapMeta(index=0, episode="e", origin_xz=(0.0, 0.0), px_per_m=20.0,
-                                                   step=step), seq=seq)
-
-
-def goal(kind: str, gid: int = 1, x: float = 0.0, z: float = 0.0, reason: str = ""):
-    return received({}, m.GoalMeta(index=0, episode="e", id=gid, kind=kind, x=x, z=z, reason=reason))
-
-
-def path(pts: list[tuple[float, float]], gid: int = 1, status: str = "ok", map_step: int = -1, bumps: int = 0):
-    arr = np.zeros((64, 2))
-    arr[:len(pts)] = np.reshape(pts, (-1, 2))
-    return received({"points": arr}, m.PathMeta(index=0, episode="e", goal_id=gid, status=status, n=len(pts),
-                                                map_step=map_step, bumps=bumps, replans=1))
-
+from tests.stages.builders import LIMITS, goal, path, state
 
 AHEAD = [(0.0, 0.0), (0.0, -3.0)]  # yaw 0 faces -z
 LEFT = [(0.0, 0.0), (-3.0, 0.0)]
@@ -78,7 +49,7 @@ def test_a_collision_is_reported_and_the_robot_turns_off_it() -> None:
 
 
 def test_discrete_mode_sends_one_action_per_finished_one() -> None:
-    nav = NavStage.for_test({"mode": "discrete"}, dims={"P": 64})
+    nav = NavStage.for_test({"executor": "discrete"}, dims={"P": 64})
     g = goal("point", 1, 0.0, -3.0)
     out = nav.step({"state": state(1, cmd_step=-1), "path": path(AHEAD), "goal": g})
     assert out["cmd"].meta.action == "MOVE_FORWARD" and out["nav_status"].meta.state == "following"
@@ -97,7 +68,7 @@ def test_discrete_mode_sends_one_action_per_finished_one() -> None:
 
 
 def test_discrete_mode_can_wait_for_a_path_planned_on_the_frame_and_every_bump() -> None:
-    nav = NavStage.for_test({"mode": "discrete", "wait_for_map": True}, dims={"P": 64})
+    nav = NavStage.for_test({"executor": {"name": "discrete", "wait_for_map": True}}, dims={"P": 64})
     g = goal("point", 1, 0.0, -3.0)
     assert nav.step({"state": state(5, cmd_step=-1), "path": path(AHEAD, map_step=4), "goal": g}) is None
     out = nav.step({"state": state(5, cmd_step=-1), "path": path(AHEAD, map_step=5), "goal": g})

@@ -8,7 +8,9 @@ import numpy as np
 from pipeline.stage import received
 from stages.common import messages as m
 from stages.nav.path_stage import PathStage
-from tests.stages.nav.test_nav_stage import S, goal, grid, state
+from tests.stages.builders import goal, grid, state
+
+S = 200  # the map's side, pixels (10 m at 20 px/m)
 
 
 def nav_status(bumps: list[tuple[float, float]], count: int | None = None):
