@@ -212,9 +212,17 @@ def _read_doc(path: Path, file: str) -> Any:
 
 
 def merge(base: Any, over: Any) -> Any:
-    """`over` on top of `base`: mappings merge key by key, `None` removes a key, anything else replaces."""
+    """`over` on top of `base`: mappings merge key by key, `None` removes a key, anything else replaces.
+
+    A mapping that names an implementation (a `name` key: a backend's or an executor's config) is
+    replaced whole by one that names another: `{name: semantic}` over `{name: centernet, runner: auto-320}`
+    is `{name: semantic}`, not a semantic config holding centernet's `runner`. The same name (or no
+    `name` in the overlay) merges key by key as any mapping.
+    """
     if not (isinstance(base, dict) and isinstance(over, dict)):
         return over
+    if "name" in base and "name" in over and base["name"] != over["name"]:
+        return {k: v for k, v in over.items() if v is not None}
     out = dict(base)
     for k, v in over.items():
         if v is None:

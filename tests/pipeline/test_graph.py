@@ -13,7 +13,7 @@ import pytest
 from pipeline.checks import check_graph, topological_order
 from pipeline.cli import main
 from pipeline.errors import GraphError
-from pipeline.graph import load_graph
+from pipeline.graph import load_doc, load_graph, merge
 from tests.pipeline.graphs import FRAME, toy_chain, write_graph
 
 
@@ -140,6 +140,39 @@ def test_extends_merges_and_null_removes(tmp_path: Path) -> None:
     gone = {"extends": "base.yaml", "stages": {"detector": None}, "channels": {"detections": None}}
     graph = load_graph(write_graph(tmp_path, gone, "gone.yaml"))
     assert set(graph.stages) == {"camera", "relay"} and "detections" not in graph.channels
+
+
+MERGES: list[tuple[str, Any, Any, Any]] = [
+    ("mappings merge key by key", {"a": 1, "b": {"c": 2}}, {"b": {"d": 3}}, {"a": 1, "b": {"c": 2, "d": 3}}),
+    ("null removes a key", {"a": 1, "b": 2}, {"b": None}, {"a": 1}),
+    ("a scalar replaces", {"a": {"b": 1}}, {"a": 3}, {"a": 3}),
+    ("the same name merges", {"name": "oracle", "median_ms": 800, "sigma": 0.3}, {"name": "oracle", "median_ms": 0},
+     {"name": "oracle", "median_ms": 0, "sigma": 0.3}),
+    ("no name in the overlay merges", {"name": "centernet", "runner": "auto-320"}, {"threshold": 0.3},
+     {"name": "centernet", "runner": "auto-320", "threshold": 0.3}),
+    ("another name replaces whole", {"name": "centernet", "runner": "auto-320"}, {"name": "semantic"},
+     {"name": "semantic"}),
+    ("another name, nested", {"params": {"backend": {"name": "centernet", "runner": "auto-320"}, "masks": True}},
+     {"params": {"backend": {"name": "semantic", "seed": 3}}},
+     {"params": {"backend": {"name": "semantic", "seed": 3}, "masks": True}}),
+    ("another name drops the overlay's nulls", {"name": "local", "n_ctx": 512}, {"name": "oracle", "seed": None},
+     {"name": "oracle"}),
+    ("a name only in the base merges", {"name": "local", "n_ctx": 512}, {"n_ctx": 256}, {"name": "local", "n_ctx": 256}),
+]
+
+
+@pytest.mark.parametrize(("base", "over", "expected"), [c[1:] for c in MERGES], ids=[c[0] for c in MERGES])
+def test_merge_rule(base: Any, over: Any, expected: Any) -> None:
+    assert merge(base, over) == expected
+
+
+def test_extends_replaces_a_backend_of_another_name(tmp_path: Path) -> None:
+    base = toy_chain()
+    base["stages"]["detector"]["params"] = {"work_ms": 3, "mode": {"name": "spin", "x": 1}}
+    write_graph(tmp_path, base, "base.yaml")
+    child = {"extends": "base.yaml", "stages": {"detector": {"params": {"mode": {"name": "sleep"}}}}}
+    doc = load_doc(write_graph(tmp_path, child, "child.yaml"))
+    assert doc["stages"]["detector"]["params"] == {"work_ms": 3, "mode": {"name": "sleep"}}
 
 
 @pytest.mark.parametrize(("doc", "expected"), [
