@@ -12,7 +12,7 @@ stages:
   detector:
     params: {backend: semantic}
   vlm:
-    params: {backend: oracle}
+    params: {backend: {name: oracle}}
   planner:
     # the paper's thresholds, for a confident VLM; the synonyms step against the semantic detector's labels
     params: {accept_p_yes: 0.9, reject_p_yes: 0.5, synonyms: true, vocabulary: categories}

@@ -75,5 +75,5 @@ stages:
     threads: 1
     reads: {requests: vlm_requests, truth: truth}
     writes: {answers: vlm_answers}
-    params: {backend: local}
+    params: {backend: {name: local}}
     restart: {policy: on-failure, max: 3, backoff_s: 1.0, on_give_up: continue}  # the planner falls back

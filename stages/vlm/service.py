@@ -72,10 +72,14 @@ class Stats:
                 "vlm_latency_p50_ms": _pct(lat, 50), "vlm_latency_p95_ms": _pct(lat, 95),
                 "vlm_latency_ms_by_kind": {k: {"p50": _pct(v, 50), "p95": _pct(v, 95), "n": len(v)}
                                            for k, v in self.latency_ms.items()},
-                "vlm_episodes": {str(i): {"vlm_calls": dict(e["calls"]), "vlm_errors": dict(e["errors"]),
-                                          "vlm_latency_p50_ms": _pct(e["latency_ms"], 50),
-                                          "vlm_latency_p95_ms": _pct(e["latency_ms"], 95)}
-                                 for i, e in self.episodes.items()}}
+                "vlm_episodes": {str(i): self.episode(i) for i in self.episodes}}
+
+    def episode(self, index: int) -> dict:
+        """One episode's figures: requests answered and errors, by kind; the served answers' latency
+        p50/p95 (None without any). Zeros for an episode with no answer yet."""
+        e = self.episodes.get(index) or {"calls": {}, "errors": {}, "latency_ms": []}
+        return {"vlm_calls": dict(e["calls"]), "vlm_errors": dict(e["errors"]),
+                "vlm_latency_p50_ms": _pct(e["latency_ms"], 50), "vlm_latency_p95_ms": _pct(e["latency_ms"], 95)}
 
 
 def _pct(v: list[float], q: float) -> float | None:

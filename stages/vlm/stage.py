@@ -3,47 +3,51 @@
 Runs on a timer (e.g. `rate_hz: 20`). Each step hands the ring's new requests (stamped with their
 write time) and the newest `truth` to the service, and publishes at most one answer (the runtime
 writes one message per port per step; a burst drains one per step). The model runs in a worker
-thread, so a step takes a fraction of a millisecond whatever the backend is doing (p99 ~3 ms here). Figures (calls and
-errors by kind, latency p50/p95, per episode) go to the results hook every `results_every_s`.
+thread, so a step takes a fraction of a millisecond whatever the backend is doing (p99 ~3 ms here).
+
+`backend` chooses the implementation by name, with its own config beside the name:
+`backend: {name: oracle, median_ms: 800}` (`backend: oracle` is short for `{name: oracle}`);
+`local` (LocalConfig), `openai` (OpenAIConfig) or `oracle` (OracleConfig, a STAND-IN).
+
+Figures, all from the service's `Stats` (the one count of the VLM's work):
+- the results hook, every `results_every_s` and at teardown: `vlm_backend`, `vlm_answered`,
+  `vlm_failed` and `Stats.fields()` (the whole run's, and per episode under `vlm_episodes`);
+- the `episodes` records, one row per episode seen (in a request or the truth), written when the
+  episode changes and at teardown (a row written again when later answers of it came in):
+  `vlm_calls` requests answered, by request kind (an answer or an error notice, one per request);
+  `vlm_errors` error answers, by error kind (expired, superseded, unavailable, ...);
+  `vlm_latency_p50_ms`, `vlm_latency_p95_ms` stamp-to-publish latency of the answers served
+  (error answers not included; None when there was none);
+  `vlm_expired` requests answered `expired` (their deadline passed before an answer was out).
 """
 
 from __future__ import annotations
 
 import time
-from typing import Literal
+from typing import Annotated, Any
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, field_validator
 
 from pipeline.stage import Column, Inputs, Out, Outputs, Stage, StageContext, StageParams
 from stages.common import messages as m
-from stages.vlm.backends.base import Backend
 from stages.vlm.backends.local import LocalConfig
 from stages.vlm.backends.openai_api import OpenAIConfig
 from stages.vlm.backends.oracle import OracleConfig
 from stages.vlm.queue import Pending
 from stages.vlm.service import VlmService
 
+BackendChoice = Annotated[LocalConfig | OpenAIConfig | OracleConfig, Field(discriminator="name")]
+
 
 class VlmParams(StageParams):
-    backend: Literal["local", "openai", "oracle"] = "local"
-    local: LocalConfig = LocalConfig()
-    openai: OpenAIConfig = OpenAIConfig()
-    oracle: OracleConfig = OracleConfig()  # a STAND-IN answering from the privileged truth
+    backend: BackendChoice = Field(default_factory=LocalConfig)
     results_every_s: float = Field(default=2.0, gt=0)
 
-
-def make_backend(p: VlmParams, threads: int = 1) -> Backend:
-    if p.backend == "local":
-        from stages.vlm.backends.local import LocalBackend
-
-        return LocalBackend(p.local, threads=threads)
-    if p.backend == "openai":
-        from stages.vlm.backends.openai_api import OpenAIBackend
-
-        return OpenAIBackend(p.openai)
-    from stages.vlm.backends.oracle import OracleBackend
-
-    return OracleBackend(p.oracle)
+    @field_validator("backend", mode="before")
+    @classmethod
+    def _by_name(cls, v: Any) -> Any:
+        """`backend: oracle` is short for `backend: {name: oracle}`."""
+        return {"name": v} if isinstance(v, str) else v
 
 
 COLUMNS = [Column("vlm_backend", "vlm"), Column("vlm_answered", "answers"), Column("vlm_failed", "errors"),
@@ -58,32 +62,60 @@ class VlmStage(Stage):
 
     @classmethod
     def check(cls, params: BaseModel) -> None:
-        if params.backend == "local":
-            from stages.vlm.backends.local import model_path
-
-            model_path(params.local)  # refuses a missing GGUF at graph check
+        params.backend.check()  # e.g. the local backend refuses a missing GGUF at graph check
 
     def setup(self, ctx: StageContext) -> None:
         self.p: VlmParams = ctx.params
-        if self.p.backend == "oracle":
-            ctx.log.warning("vlm backend 'oracle' is a STAND-IN: it answers from the simulator's ground truth")
-        self.service = VlmService(make_backend(self.p, threads=max(1, ctx.threads)), ctx.log)
+        if self.p.backend.stand_in:
+            ctx.log.warning("vlm backend %r is a STAND-IN: it answers from the simulator's ground truth",
+                            self.p.backend.name)
+        self.service = VlmService(self.p.backend.build(threads=max(1, ctx.threads)), ctx.log)
         self._last_results = 0.0
+        self.episode: int | None = None  # the newest episode seen in a request or the truth
+        self.seen: list[int] = []  # every episode seen, in order
+        self.reported: dict[int, int] = {}  # episode -> answers counted when its row was written
 
     def step(self, inputs: Inputs) -> Outputs | None:
         now = self.ctx.now_ns()
         reqs = inputs.get("requests") or []
         truth = inputs.get("truth")
+        for index in [*(r.meta.index for r in reqs), *([truth.meta.index] if truth else [])]:
+            self._see(index)
         self.service.tick(now, [Pending(r.meta, r.write_ns) for r in reqs], truth.meta if truth else None)
         answer = self.service.pop_answer(self.ctx.now_ns())
         if time.monotonic() - self._last_results >= self.p.results_every_s:
             self.write_results()
         return {"answers": Out({}, answer)} if answer is not None else None
 
+    def _see(self, index: int) -> None:
+        """A request's or the truth's episode. A newer one than the current one is the episode change
+        (the run's episode indices only grow: a late request of an earlier one is not)."""
+        if index < 0:
+            return
+        if index not in self.seen:
+            self.seen.append(index)
+        if self.episode is None or index > self.episode:
+            self.episode = index
+            self.write_episodes()  # the rows of the episodes before it
+
+    def write_episodes(self, final: bool = False) -> None:
+        """A row of VLM figures (the docstring's keys) for each episode seen but the current one (every
+        one when `final`), unless its row was written already and no answer of it came in since."""
+        for index in self.seen:
+            if index == self.episode and not final:
+                continue
+            e = self.service.stats.episode(index)
+            answered = sum(e["vlm_calls"].values())
+            if self.reported.get(index) == answered:
+                continue
+            self.reported[index] = answered
+            self.ctx.write_record("episodes", index, {**e, "vlm_expired": e["vlm_errors"].get("expired", 0)})
+
     def write_results(self) -> None:
         self._last_results = time.monotonic()
         s = self.service.stats
-        fields = {"vlm_backend": self.p.backend + (" (stand-in)" if self.p.backend == "oracle" else ""),
+        b = self.p.backend
+        fields = {"vlm_backend": b.name + (" (stand-in)" if b.stand_in else ""),
                   "vlm_answered": sum(s.calls.values()) - sum(s.errors.values()),
                   "vlm_failed": sum(s.errors.values()), **s.fields()}
         self.ctx.write_results(fields, COLUMNS)
@@ -91,3 +123,4 @@ class VlmStage(Stage):
     def teardown(self) -> None:
         self.service.close()
         self.write_results()
+        self.write_episodes(final=True)

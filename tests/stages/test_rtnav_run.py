@@ -30,7 +30,7 @@ def test_rtnav_reaches_its_target_in_real_time(tmp_path: Path, episode_file: str
     doc["stages"]["sim"]["params"]["max_episode_s"] = 200  # t* 11 s; room for a machine 2-5x slower than ours
     # the oracle's verification exact: its 5% of flipped answers (seeded per request, whose ids
     # depend on timing) once confirmed a false TV of the semantic detector 4.3 m from the real one
-    doc["stages"]["vlm"]["params"]["oracle"] = {"verify_accuracy": 1.0}
+    doc["stages"]["vlm"]["params"]["backend"]["verify_accuracy"] = 1.0
     p = Pipeline(tmp_path, doc, clock="real", extra=["--episodes", episode_file, "--limit", "1"])
     try:
         assert p.wait_exit(timeout=400) == 0, p.output

@@ -17,16 +17,15 @@ from typing import Any, Literal
 
 import cv2
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
-from stages.vlm.backends.base import Backend, Job
+from stages.vlm.backends.base import Job, ModelBackend, ModelConfig
 from stages.vlm.errors import VlmFailure
 from stages.vlm.scoring import p_yes_from_top, top_pairs
 
 
-class OpenAIConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class OpenAIConfig(ModelConfig):
+    name: Literal["openai"] = "openai"
     base_url: str = "http://127.0.0.1:8000/v1"
     model: str = "gemma3-270m"
     api_key: str = "none"
@@ -35,12 +34,11 @@ class OpenAIConfig(BaseModel):
     retries: int = Field(default=1, ge=0, le=5)
     retry_backoff_s: float = Field(default=0.2, ge=0)
     top_logprobs: int = Field(default=20, ge=1, le=20)
-    min_yes_no_mass: float = Field(default=0.01, ge=0, le=1)  # below: malformed
     concurrency: int = Field(default=1, ge=1, le=16)  # requests in flight at once (vLLM batches them)
-    synonym_max_tokens: int = Field(default=32, ge=4)
-    synonym_keep: float = Field(default=0.5, ge=0, le=1)
-    prompt_style: Literal["instruct", "fewshot"] = "instruct"
     jpeg_quality: int = Field(default=90, ge=10, le=100)
+
+    def build(self, threads: int = 1) -> OpenAIBackend:
+        return OpenAIBackend(self)
 
 
 def image_part(rgb: np.ndarray, quality: int = 90) -> dict:
@@ -51,7 +49,7 @@ def image_part(rgb: np.ndarray, quality: int = 90) -> dict:
     return {"type": "image_url", "image_url": {"url": "data:image/jpeg;base64," + base64.b64encode(buf).decode()}}
 
 
-class OpenAIBackend(Backend):
+class OpenAIBackend(ModelBackend):
     name = "openai"
 
     def __init__(self, cfg: OpenAIConfig):
@@ -59,12 +57,12 @@ class OpenAIBackend(Backend):
 
         self.cfg = cfg
         self.openai = openai
-        self.concurrency = cfg.concurrency
-        self.synonym_keep = cfg.synonym_keep
-        self.style = cfg.prompt_style
-        self.synonym_tokens = cfg.synonym_max_tokens
         # no retries of the client's own (it would back off for seconds past the deadline): ours below
         self.client = openai.OpenAI(base_url=cfg.base_url, api_key=cfg.api_key, timeout=cfg.timeout_s, max_retries=0)
+
+    @property
+    def concurrency(self) -> int:  # type: ignore[override]
+        return self.cfg.concurrency
 
     # ---- the two primitives ------------------------------------------------------------------------
     def p_yes(self, prompt: str, job: Job) -> float:

@@ -17,12 +17,13 @@ own logic (the ceiling), never as the agent's perception.
 from __future__ import annotations
 
 import math
+from typing import ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from stages.common.messages import TruthMeta
-from stages.vlm.backends.base import Backend, Job, Result
+from stages.vlm.backends.base import Backend, BackendConfig, Job, Result
 from stages.vlm.errors import VlmFailure
 from stages.vlm.scoring import normalise_label
 
@@ -47,9 +48,9 @@ SYNONYMS: dict[str, list[str]] = {
 }
 
 
-class OracleConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class OracleConfig(BackendConfig):
+    name: Literal["oracle"] = "oracle"
+    stand_in: ClassVar[bool] = True
     verify_accuracy: float = Field(default=0.95, ge=0, le=1)
     choose_accuracy: float = Field(default=0.9, ge=0, le=1)
     p_yes_when_yes: float = Field(default=0.97, ge=0, le=1)  # the p_yes a confident VLM reports
@@ -58,6 +59,9 @@ class OracleConfig(BaseModel):
     median_ms: float = Field(default=800.0, ge=0)
     sigma: float = Field(default=0.3, ge=0)  # of log latency; 0: every call takes median_ms
     seed: int = 0
+
+    def build(self, threads: int = 1) -> OracleBackend:
+        return OracleBackend(self)
 
 
 class OracleBackend(Backend):

@@ -13,7 +13,7 @@ from stages.vlm.backends.base import Job
 from stages.vlm.backends.local import LocalBackend, LocalConfig
 from stages.vlm.errors import VlmFailure
 from stages.vlm.probe import PROBES
-from tests.stages.vlm.test_vlm_stage import req
+from tests.stages.vlm.helpers import req
 
 pytestmark = pytest.mark.slow
 
@@ -74,7 +74,7 @@ def test_aliases_and_a_malformed_list_from_the_model(local: LocalBackend) -> Non
 def test_the_stage_steps_at_once_while_the_model_works(tmp_path, gguf: Path) -> None:
     from stages.vlm.stage import VlmStage
 
-    s = VlmStage.for_test({"backend": "local", "local": {"model_path": str(gguf)}}, run_dir=tmp_path)
+    s = VlmStage.for_test({"backend": {"name": "local", "model_path": str(gguf)}}, run_dir=tmp_path)
     long_choose = req(1, "choose", deadline_s=120, points=[(0.0, 0.0)] * 12)
     slowest, answers = 0.0, []
     inputs = {"requests": [long_choose, req(2, "verify", deadline_s=120, seq=2)], "truth": None}

@@ -1,5 +1,5 @@
 """The `openai` backend against a real OpenAI-compatible server: llama.cpp's `python -m llama_cpp.server`
-serving the Gemma GGUF on 127.0.0.1 (conftest.py starts and stops it). A normal answer, a malformed
+serving the Gemma GGUF on 127.0.0.1 (conftest.py starts and stops it, helpers.py has how). A normal answer, a malformed
 one, a slow one (the client's timeout), a refused one (a 400), and the server killed mid-run."""
 
 from __future__ import annotations
@@ -14,8 +14,7 @@ from stages.vlm.backends.openai_api import OpenAIBackend, OpenAIConfig
 from stages.vlm.queue import Pending
 from stages.vlm.service import VlmService
 from stages.vlm.stage import VlmStage
-from tests.stages.vlm.conftest import MODEL_ALIAS, Server, start_server
-from tests.stages.vlm.test_vlm_stage import req
+from tests.stages.vlm.helpers import MODEL_ALIAS, Server, req, start_server
 
 pytestmark = pytest.mark.slow
 
@@ -86,7 +85,7 @@ def test_a_refused_request(llama_server: Server) -> None:
 def test_the_server_goes_away_mid_run_and_comes_back(gguf: Path, tmp_path: Path) -> None:
     server = start_server(gguf, tmp_path / "server.log")
     port = server.port
-    params = {"backend": "openai", "openai": {**BASE_MODEL, "base_url": server.base_url, "timeout_s": 60}}
+    params = {"backend": {"name": "openai", **BASE_MODEL, "base_url": server.base_url, "timeout_s": 60}}
     s = VlmStage.for_test(params, run_dir=tmp_path)
 
     def run(id: int) -> VlmAnswerMeta:

@@ -61,7 +61,7 @@ def graph(tmp_path: Path) -> Path:
                       "vlm": {"impl": "stages.vlm.stage:VlmStage", "rate_hz": 20, "budget_ms": 10,
                               "reads": {"requests": "vlm_requests", "truth": "truth"},
                               "writes": {"answers": "vlm_answers"},
-                              "params": {"backend": "local"}},
+                              "params": {"backend": {"name": "local"}}},
                       "listener": {"impl": f"{here}:Listener", "rate_hz": 20, "budget_ms": 5,
                                    "reads": {"answers": "vlm_answers"}}}}
     doc["stages"]["asker"]["writes"] = {"requests": "vlm_requests"}
@@ -72,11 +72,19 @@ def graph(tmp_path: Path) -> Path:
 
 def test_the_stage_in_a_graph_through_rings(tmp_path: Path, run_id: str) -> None:
     path = graph(tmp_path)
-    g = load_graph(path, ["stages.vlm.params.backend=oracle", "stages.vlm.params.oracle.median_ms=0",
-                          "stages.vlm.params.oracle.verify_accuracy=1"])
+    g = load_graph(path, ["stages.vlm.params.backend.name=oracle", "stages.vlm.params.backend.median_ms=0",
+                          "stages.vlm.params.backend.verify_accuracy=1"])
     check_graph(g, str(path))
     ANSWERS.clear()
     with LocalPipeline(g, run=run_id, run_dir=tmp_path) as p:
         p.step_all(rounds=5)
     assert sorted((a.id, a.p_yes > 0.5) for a in ANSWERS) == [(1, True), (2, False)]
     assert all(a.backend == "oracle" and a.error is None for a in ANSWERS)
+
+
+def test_the_shipped_graphs_set_the_backend_as_a_mapping() -> None:
+    root = Path(__file__).parents[3] / "profiles"
+    g = load_graph(root / "rtnav-oracle.yaml", ["stages.vlm.params.backend.median_ms=0"])
+    assert g.stages["vlm"].params["backend"] == {"name": "oracle", "median_ms": 0}
+    g = load_graph(root / "rtnav.yaml", ["stages.vlm.params.backend=oracle"])  # the shorthand replaces it
+    assert g.stages["vlm"].params["backend"] == "oracle"

@@ -3,35 +3,62 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import time
 
 import pytest
 
 from pipeline.stage import received
 from stages.common import messages as m
+from stages.vlm.backends.local import LocalConfig
+from stages.vlm.backends.openai_api import OpenAIConfig
+from stages.vlm.backends.oracle import OracleBackend, OracleConfig
 from stages.vlm.stage import VlmParams, VlmStage
+from tests.stages.vlm.helpers import req
 
 TRUTH = m.TruthMeta(index=0, episode="0", category="bed", objects=[(3.0, 4.0)], radius_m=1.0)
 
 
-def req(id: int, kind: str = "verify", deadline_s: float = 5.0, points=((3.0, 4.0),), index: int = 0, seq: int = 1):
-    meta = m.VlmRequestMeta(id=id, kind=kind, index=index, target="bed", candidates=[f"thing {i}" for i in
-                            range(len(points))], points=list(points),
-                            deadline_ns=time.monotonic_ns() + int(deadline_s * 1e9))
-    return received(meta=meta, seq=seq)
-
-
 def oracle_stage(tmp_path, **oracle) -> VlmStage:
-    params = {"backend": "oracle", "oracle": {"median_ms": 0, "sigma": 0, "verify_accuracy": 1, **oracle}}
+    params = {"backend": {"name": "oracle", "median_ms": 0, "sigma": 0, "verify_accuracy": 1, **oracle}}
     return VlmStage.for_test(params, run_dir=tmp_path, rate_hz=20)
 
 
 def test_params_are_typed_and_refuse_unknown_keys() -> None:
-    assert VlmParams().backend == "local"
-    with pytest.raises(ValueError, match=r"oracle\.medain_ms"):
-        VlmParams.model_validate({"backend": "oracle", "oracle": {"medain_ms": 3}})
+    assert VlmParams().backend == LocalConfig()
+    with pytest.raises(ValueError, match=r"backend\.oracle\.medain_ms"):
+        VlmParams.model_validate({"backend": {"name": "oracle", "medain_ms": 3}})
+    with pytest.raises(ValueError, match=r"backend\.oracle\.n_ctx"):  # another backend's key
+        VlmParams.model_validate({"backend": {"name": "oracle", "n_ctx": 512}})
     with pytest.raises(ValueError, match="backend"):
         VlmParams.model_validate({"backend": "gpt"})
+    with pytest.raises(ValueError, match="backend"):
+        VlmParams.model_validate({"backend": {"median_ms": 3}})  # no name
+
+
+@pytest.mark.parametrize(("given", "expected"), [
+    ("oracle", OracleConfig()),  # a bare name is short for {name: NAME}
+    ({"name": "oracle", "median_ms": 5}, OracleConfig(median_ms=5)),
+    ({"name": "openai", "concurrency": 4}, OpenAIConfig(concurrency=4)),
+    ({"name": "local", "n_ctx": 512}, LocalConfig(n_ctx=512)),
+])
+def test_the_backend_is_chosen_by_name(given, expected) -> None:
+    assert VlmParams.model_validate({"backend": given}).backend == expected
+
+
+def test_a_backend_keeps_its_config() -> None:
+    cfg = OracleConfig(median_ms=5)
+    be = cfg.build()
+    assert isinstance(be, OracleBackend) and be.cfg is cfg
+
+
+def test_a_backend_library_loads_only_when_chosen() -> None:
+    code = ("import sys; from stages.vlm.stage import VlmParams, VlmStage; "
+            "p = VlmParams.model_validate({'backend': 'oracle'}); VlmStage.check(p); p.backend.build().close(); "
+            "print(sorted(n for n in ('llama_cpp', 'openai') if n in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "[]", out.stderr
 
 
 def test_requests_in_answers_out_one_per_step(tmp_path) -> None:
@@ -84,5 +111,45 @@ def test_no_truth_channel_yet_is_an_error_answer_and_the_stage_goes_on(tmp_path)
 
 
 def test_a_missing_model_file_is_refused_at_check(tmp_path) -> None:
-    with pytest.raises(ValueError, match=r"params\.local\.model_path"):
-        VlmStage.check(VlmParams.model_validate({"local": {"model_path": str(tmp_path / "none.gguf")}}))
+    with pytest.raises(ValueError, match=r"params\.backend\.model_path"):
+        VlmStage.check(VlmParams.model_validate({"backend": {"name": "local",
+                                                             "model_path": str(tmp_path / "none.gguf")}}))
+
+
+def records(tmp_path) -> dict[int, dict]:
+    """The stage's episodes rows, the last of each key (as the run's episodes.jsonl joins them)."""
+    rows = [json.loads(ln) for ln in (tmp_path / "records" / "episodes" / "test.jsonl").read_text().splitlines()]
+    return {r.pop("key"): r for r in rows}
+
+
+def test_the_episodes_records_come_from_the_service_stats(tmp_path) -> None:
+    s = oracle_stage(tmp_path)
+    truth = received(meta=TRUTH)
+    s.step({"requests": [req(1), req(2, "choose", points=((9.0, 9.0), (3.5, 4.0)), seq=2),
+                         req(3, deadline_s=0.0, seq=3)], "truth": truth})
+    for _ in range(3):
+        s.step({"requests": [], "truth": truth})
+    assert not (tmp_path / "records").exists()  # episode 0 is still on
+    truth1 = received(meta=TRUTH.model_copy(update={"index": 1, "episode": "1"}), seq=2)
+    s.step({"requests": [req(4, index=1, seq=4)], "truth": truth1})  # episode 1 starts: episode 0's row
+    first = records(tmp_path)
+    assert set(first) == {0}
+    assert first[0] == {"vlm_calls": {"verify": 2, "choose": 1}, "vlm_errors": {"expired": 1},
+                        "vlm_latency_p50_ms": first[0]["vlm_latency_p50_ms"],
+                        "vlm_latency_p95_ms": first[0]["vlm_latency_p95_ms"], "vlm_expired": 1}
+    assert 0 <= first[0]["vlm_latency_p50_ms"] <= first[0]["vlm_latency_p95_ms"] < 1000
+    s.teardown()  # and every episode's at the end
+    last = records(tmp_path)
+    assert last[1]["vlm_calls"] == {"verify": 1} and last[1]["vlm_errors"] == {} and last[1]["vlm_expired"] == 0
+    assert last[0] == first[0]
+    stats = s.service.stats.fields()["vlm_episodes"]  # the same figures as the results hook's
+    assert {int(k): v for k, v in stats.items()} == {i: {k: v for k, v in r.items() if k != "vlm_expired"}
+                                                     for i, r in last.items()}
+
+
+def test_an_episode_without_requests_gets_an_empty_row(tmp_path) -> None:
+    s = oracle_stage(tmp_path)
+    s.step({"requests": [], "truth": received(meta=TRUTH)})
+    s.teardown()
+    assert records(tmp_path) == {0: {"vlm_calls": {}, "vlm_errors": {}, "vlm_latency_p50_ms": None,
+                                     "vlm_latency_p95_ms": None, "vlm_expired": 0}}
