@@ -10,7 +10,7 @@ channels:
       category: {dtype: int32, shape: [240, 320]}
 stages:
   detector:
-    params: {backend: semantic}
+    params: {backend: {name: semantic}}
   vlm:
     params: {backend: {name: oracle}}
   planner:

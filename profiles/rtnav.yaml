@@ -31,7 +31,7 @@ stages:
     threads: 1
     reads: [obs, queries]
     writes: [detections]
-    params: {backend: centernet, runner: auto-320}  # bf16-320 with native bf16, else fast-320
+    params: {backend: {name: centernet, runner: auto-320}}  # bf16-320 with native bf16, else fast-320
     restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
   mapper:
     params: {min_obstacle_height: 0.15}

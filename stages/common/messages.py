@@ -82,6 +82,7 @@ class DetectionsMeta(EpisodeTag):
     category: str
     target_labels: list[str]  # the detector's labels that match the episode's target
     camera: CameraMeta
+    vocabulary: str = ""  # the detector's label set: coco, categories (the simulator's) or open (its queries)
 
 
 class MapMeta(EpisodeTag):
@@ -112,6 +113,7 @@ class ObjectsMeta(EpisodeTag):
     objects: list[MapObject]
     total: int = Field(ge=0)
     target_labels: list[str] = []  # the detector's labels that match the episode's target
+    vocabulary: str = ""  # the newest detections' vocabulary (coco, categories, open); "": none seen yet
 
 
 class GoalMeta(EpisodeTag):

@@ -1,7 +1,8 @@
 """`owlv2`: open-vocabulary detection with OWLv2 through transformers, from a local folder.
 
 No registry here carries OWLv2 weights, so the folder (a `save_pretrained` of the model, its image
-processor and tokenizer) must be put in place by hand: `params.model_dir`, else $RTNAV_OWLV2_DIR.
+processor and tokenizer) must be put in place by hand: the detect stage's `params.backend.model_dir`,
+else $RTNAV_OWLV2_DIR.
 Nothing is downloaded (HF_HUB_OFFLINE=1). The image processor is the PIL one: transformers' default
 OWLv2 processor needs torchvision, which does not import beside the CPU torch build used here.
 """
@@ -23,7 +24,7 @@ def model_dir(given: str | Path | None = None) -> Path:
     """The folder to load from, or a UserError naming what is missing."""
     raw = given or os.environ.get("RTNAV_OWLV2_DIR")
     if not raw:
-        raise UserError("detector 'owlv2': no weights folder (set the detect stage's params.owlv2_dir or "
+        raise UserError("detector 'owlv2': no weights folder (set the detect stage's params.backend.model_dir or "
                         "RTNAV_OWLV2_DIR to a save_pretrained folder of an OWLv2 model, processor and tokenizer)")
     path = Path(raw)
     missing = [n for n in REQUIRED if not (path / n).exists()]

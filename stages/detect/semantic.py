@@ -1,7 +1,8 @@
 """`semantic`: a STAND-IN detector for ablations, never the default.
 
 It reads the simulator's instance and category masks (the answer key) and degrades them with a
-seeded noise model, so a run can separate "perception is wrong" from "the agent is wrong":
+seeded noise model (its config: stages.detect.configs.SemanticConfig), so a run can separate
+"perception is wrong" from "the agent is wrong":
 - misses: an object is found with a probability that rises with its pixel area and falls with
   its distance (p = p_max * area / (area + area50) * exp(-max(0, d - d0) / d_scale));
 - label confusions: with probability `confusion` the label is replaced by another category;
@@ -14,34 +15,23 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.errors import UserError
-from stages.detect.base import Detections, FrameInput, boxes_of_instances
 from stages.common.categories import CATEGORIES
-
-
-class SemanticParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    seed: int = 0
-    threshold: float = Field(default=0.0, ge=0, le=1)
-    min_pixels: int = Field(default=20, ge=1)
-    p_max: float = Field(default=0.95, ge=0, le=1)
-    area50: float = Field(default=200.0, gt=0)  # pixels at which detection odds halve
-    d0: float = Field(default=2.5, ge=0)  # metres before distance starts to hurt
-    d_scale: float = Field(default=3.0, gt=0)
-    confusion: float = Field(default=0.05, ge=0, le=1)
-    jitter: float = Field(default=0.05, ge=0)
-    false_positives: float = Field(default=0.1, ge=0)
+from stages.detect.base import Detections, FrameInput, boxes_of_instances
+from stages.detect.configs import SemanticConfig
 
 
 class SemanticDetector:
     name = "semantic"
 
-    def __init__(self, params: SemanticParams | None = None) -> None:
-        self.p = params or SemanticParams()
-        self.threshold = self.p.threshold
-        self.rng = np.random.default_rng(self.p.seed)
+    def __init__(self, cfg: SemanticConfig | None = None) -> None:
+        self.cfg = cfg or SemanticConfig()
+        self.rng = np.random.default_rng(self.cfg.seed)
+
+    @property
+    def threshold(self) -> float:
+        return self.cfg.threshold
 
     @property
     def vocabulary(self) -> tuple[str, ...]:
@@ -54,7 +44,7 @@ class SemanticDetector:
         if frame.instance is None or frame.category is None:
             raise UserError("detector 'semantic' needs the simulator's masks: give the obs channel "
                             "instance and category arrays")
-        p, rng = self.p, self.rng
+        p, rng = self.cfg, self.rng
         h, w = frame.instance.shape
         boxes, scores, labels = [], [], []
         for inst, (x1, y1, x2, y2, n) in boxes_of_instances(frame.instance).items():

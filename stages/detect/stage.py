@@ -5,54 +5,42 @@ back-project the masks of exactly the frame that was detected on, however late i
 target of the episode (obs meta `category`) is matched to the backend's labels once per episode; a
 target no label matches is logged and flagged (`target_labels` empty) rather than silently missed.
 Labels the planner confirmed as synonyms of the target (optional `queries` port) join them.
+
+`backend` chooses the detector by name, with its own config beside the name (stages.detect.configs):
+`backend: {name: centernet, runner: auto-320}` (`backend: semantic` is short for `{name: semantic}`).
+Each message's meta names the backend's label set (`vocabulary`: coco, categories or open), so
+the consumers take it from the detector instead of being told it by hand.
 """
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, field_validator
 
 from pipeline.errors import UserError
 from pipeline.ports import Port
 from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext, StageParams
 from stages.common import messages as m
-from stages.detect.assets import centernet_model_json
-from stages.detect.base import Detections, Detector, FrameInput
+from stages.detect.base import Detections, FrameInput
+from stages.detect.configs import CenterNetConfig, Owlv2Config, SemanticConfig
 from stages.detect.masks import box_mask, floor_pixels
-from stages.detect.semantic import SemanticParams
 from stages.detect.vocab import default_embedder, match_labels, phrases
+
+DetectorChoice = Annotated[CenterNetConfig | Owlv2Config | SemanticConfig, Field(discriminator="name")]
 
 
 class DetectParams(StageParams):
-    backend: Literal["centernet", "owlv2", "semantic"] = "centernet"
-    threshold: float | None = Field(default=None, ge=0, le=1)  # None: the backend's own
-    owlv2_dir: str | None = None
-    semantic: SemanticParams = SemanticParams()
+    backend: DetectorChoice = Field(default_factory=CenterNetConfig)
     match_threshold: float = Field(default=0.6, ge=0, le=1)
     masks: bool = True  # box-prompted depth masks (the MobileSAM stand-in); false: the whole box
-    # centernet.RUNNER_NAMES; 'auto-320': bf16-320 where the CPU has native bf16, else fast-320
-    runner: Literal["reference", "fast", "bf16", "fast-384", "bf16-384", "fast-320", "bf16-320",
-                    "auto-320"] = "reference"
 
-
-def make_detector(p: DetectParams, threads: int = 1) -> Detector:
-    if p.backend == "centernet":
-        from stages.detect.centernet import CenterNetDetector
-
-        det: Detector = CenterNetDetector(threads=threads, runner=p.runner)
-    elif p.backend == "owlv2":
-        from stages.detect.owlv2 import Owlv2Detector
-
-        det = Owlv2Detector(p.owlv2_dir)
-    else:
-        from stages.detect.semantic import SemanticDetector
-
-        det = SemanticDetector(p.semantic)
-    if p.threshold is not None:
-        det.threshold = p.threshold
-    return det
+    @field_validator("backend", mode="before")
+    @classmethod
+    def _by_name(cls, v: Any) -> Any:
+        """`backend: semantic` is short for `backend: {name: semantic}`."""
+        return {"name": v} if isinstance(v, str) else v
 
 
 class DetectStage(Stage):
@@ -63,33 +51,25 @@ class DetectStage(Stage):
 
     @classmethod
     def ports(cls, params: BaseModel) -> tuple[dict[str, Port], dict[str, Port]]:
-        if params.backend == "semantic":  # the stand-in reads the answer key
+        if params.backend.reads_masks:  # the stand-in reads the answer key
             return {**cls.reads, "obs": m.OBS.requiring("masks")}, cls.writes
         return cls.reads, cls.writes
 
     @classmethod
     def check(cls, params: BaseModel) -> None:
         try:  # refuse missing weights before anything starts
-            if params.backend == "owlv2":
-                from stages.detect.owlv2 import model_dir
-
-                model_dir(params.owlv2_dir)
-            elif params.backend == "centernet":
-                from stages.detect.centernet import resolve_runner
-
-                centernet_model_json()
-                resolve_runner(params.runner)  # a bf16 runner on a CPU without bf16 convolutions
+            params.backend.check()
         except UserError as exc:
             raise ValueError(str(exc)) from None
 
     def setup(self, ctx: StageContext) -> None:
         self.p: DetectParams = ctx.params
         self.capacity = ctx.dims["K"]
-        self.detector = make_detector(self.p, ctx.threads)
-        if self.detector.name != "owlv2":  # the label matcher's model loads now, not on the clock
+        self.detector = self.p.backend.build(ctx.threads)
+        if not self.open_set:  # the label matcher's model loads now, not on the clock
             default_embedder()(list(self.detector.vocabulary))
-        if self.detector.name == "centernet":  # the first run of a graph costs seconds: not on the clock
-            ctx.log.info("centernet runner %s (asked for %s)", self.detector.runner, self.p.runner)
+        if isinstance(self.p.backend, CenterNetConfig):  # the first run of a graph costs seconds: not on the clock
+            ctx.log.info("centernet runner %s (asked for %s)", self.detector.runner, self.p.backend.runner)
             self.detector.detect(FrameInput(np.zeros((ctx.dims["H"], ctx.dims["W"], 3), np.uint8)))
         self.episode: int | None = None
         self.target_labels: tuple[str, ...] = ()
@@ -98,16 +78,21 @@ class DetectStage(Stage):
         self.applied: tuple[str, ...] = ()  # the synonyms last received
         self.stamps: list[int] = []  # write times of the frames detected on, this episode
 
+    @property
+    def open_set(self) -> bool:
+        """An open-vocabulary backend: its labels are the queries it is given."""
+        return self.p.backend.vocabulary == "open"
+
     def _new_episode(self, category: str) -> None:
         self.category, self.applied = category, ()
-        if self.detector.name == "owlv2":
+        if self.open_set:
             self.detector.set_queries(phrases(category))
             self.target_labels = self.own_labels = self.detector.vocabulary
             return
         match = match_labels(category, self.detector.vocabulary, threshold=self.p.match_threshold)
         self.target_labels = self.own_labels = match.labels
-        if self.detector.name == "centernet":  # read the target's heatmap channels at their own thresholds
-            self.detector.set_queries(list(match.labels))
+        # a closed set: centernet reads the target's heatmap channels at their own thresholds (others ignore it)
+        self.detector.set_queries(list(match.labels))
         if not match.matched:
             sim = match.similarity
             best = max(sim, key=sim.get) if sim else None
@@ -133,7 +118,8 @@ class DetectStage(Stage):
         det = det.select(np.argsort(-det.scores)[: self.capacity])
         arrays = self.pack(det, frame, np.asarray(a["pose"], np.float64), meta.camera)
         out = m.DetectionsMeta(n=len(det), labels=list(det.labels), index=meta.index, episode=meta.episode,
-                               category=meta.category, target_labels=list(self.target_labels), camera=meta.camera)
+                               category=meta.category, target_labels=list(self.target_labels), camera=meta.camera,
+                               vocabulary=self.p.backend.vocabulary)
         return {"detections": Out(arrays, out)}
 
     def _add_synonyms(self, labels: list[str]) -> None:
@@ -141,13 +127,13 @@ class DetectStage(Stage):
         if tuple(labels) == self.applied:
             return
         self.applied = tuple(labels)
-        known = set(self.detector.vocabulary) if self.detector.name != "owlv2" else None
+        known = None if self.open_set else set(self.detector.vocabulary)
         extra = tuple(lab for lab in labels if (known is None or lab in known) and lab not in self.own_labels)
         self.target_labels = self.own_labels + extra
-        if self.detector.name == "owlv2":
+        if self.open_set:
             self.detector.set_queries(list(dict.fromkeys([*phrases(self.category), *extra])))
             self.target_labels = self.detector.vocabulary
-        elif self.detector.name == "centernet":
+        else:
             self.detector.set_queries(list(self.target_labels))
         if extra:
             self.ctx.log.info("target %r: synonyms %s join its labels", self.category, list(extra))

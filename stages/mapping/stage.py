@@ -49,6 +49,7 @@ class MapperStage(Stage):
         self.episode: int | None = None
         self.episode_id = ""
         self.last_detections = -1
+        self.vocabulary = ""  # the detector's label set, from its newest message (kept across episodes)
         self.rng = np.random.default_rng(0)
 
     def _reset(self, index: int, episode: str, pose: np.ndarray, cam: m.CameraMeta) -> None:
@@ -79,6 +80,8 @@ class MapperStage(Stage):
                 self.ctx.log.warning("episode %s: %s; the map stops growing", self.episode_id, exc)
                 self.off_map = True
         dets = inputs.get("detections")  # an optional port
+        if dets is not None:
+            self.vocabulary = dets.meta.vocabulary
         if dets is not None and dets.frame_id != self.last_detections and dets.meta.index == self.episode:
             self.last_detections = dets.frame_id
             self.detection_messages += 1
@@ -100,7 +103,8 @@ class MapperStage(Stage):
                        m.MapMeta(**tag, origin_xz=cfg.origin_xz, px_per_m=cfg.px_per_m, step=meta.step)),
             "frontiers": Out({"waypoints": wp}, m.FrontiersMeta(**tag, n=len(lengths), lengths_m=lengths,
                                                                 total=len(fronts))),
-            "objects": Out({}, m.ObjectsMeta(**tag, **self._objects_meta(pose), target_labels=self.target_labels)),
+            "objects": Out({}, m.ObjectsMeta(**tag, **self._objects_meta(pose), target_labels=self.target_labels,
+                                                    vocabulary=self.vocabulary)),
         }
 
     def _objects_meta(self, pose: np.ndarray) -> dict:

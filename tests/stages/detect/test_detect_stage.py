@@ -12,11 +12,11 @@ from pipeline.stage import Received, received
 from shm import ArraySpec, MessageSpec
 from shm.layout import CellLayout
 from stages.common import messages as m
-from tests.stages.builders import CAMERA, LIMITS
-from stages.detect.base import Detections
-from stages.detect.semantic import SemanticParams
-from stages.detect.stage import DetectParams, DetectStage
 from stages.common.categories import CATEGORY_ID
+from stages.detect.base import Detections
+from stages.detect.configs import CenterNetConfig, Owlv2Config, SemanticConfig
+from stages.detect.stage import DetectParams, DetectStage
+from tests.stages.builders import CAMERA, LIMITS
 
 H, W, K = 24, 32, 4
 
@@ -35,8 +35,7 @@ def obs(index: int, category: str) -> Received:
 
 
 def stage(caplog: pytest.LogCaptureFixture) -> DetectStage:
-    p = DetectParams(backend="semantic", semantic=SemanticParams(p_max=1.0, area50=1e-9, confusion=0.0, jitter=0.0,
-                                                                  false_positives=0.0))
+    p = DetectParams(backend=SemanticConfig(p_max=1.0, area50=1e-9, confusion=0.0, jitter=0.0, false_positives=0.0))
     return DetectStage.for_test(p, {"H": H, "W": W, "K": K})
 
 
@@ -44,6 +43,7 @@ def test_publishes_boxes_masks_and_the_frame_they_came_from(caplog: pytest.LogCa
     s = stage(caplog)
     out = s.step({"obs": obs(0, "sofa")})["detections"]
     assert out.meta.n == 1 and out.meta.labels == ["couch"] and out.meta.target_labels == ["couch"]
+    assert out.meta.vocabulary == "categories"  # the backend's label set, for the planner
     assert out.arrays["boxes"].shape == (K, 4)
     np.testing.assert_allclose(out.arrays["boxes"][0], [8, 5, 20, 15])
     assert out.arrays["masks"][0].sum() == 120 and not out.arrays["masks"][1:].any()
@@ -58,6 +58,32 @@ def test_unmatched_target_is_logged_once_per_episode(caplog: pytest.LogCaptureFi
         s.step({"obs": obs(0, "fireplace")})
     assert sum("matches no label" in r.message for r in caplog.records) == 1
     assert s.step({"obs": obs(0, "fireplace")})["detections"].meta.target_labels == []
+
+
+@pytest.mark.parametrize(("given", "expected"), [
+    ("semantic", SemanticConfig()),  # a bare name is short for {name: NAME}
+    ({"name": "semantic", "seed": 3}, SemanticConfig(seed=3)),
+    ({"name": "centernet", "runner": "auto-320"}, CenterNetConfig(runner="auto-320")),
+    ({"name": "owlv2", "model_dir": "/x"}, Owlv2Config(model_dir="/x")),
+])
+def test_the_backend_is_chosen_by_name(given, expected) -> None:
+    assert DetectParams.model_validate({"backend": given}).backend == expected
+
+
+def test_params_keep_the_defaults_and_refuse_another_backends_keys() -> None:
+    p = DetectParams()
+    assert p.backend == CenterNetConfig() and (p.backend.runner, p.backend.threshold) == ("reference", 0.25)
+    assert (Owlv2Config().threshold, SemanticConfig().threshold) == (0.1, 0.0)
+    with pytest.raises(ValueError, match=r"backend\.semantic\.runner"):
+        DetectParams.model_validate({"backend": {"name": "semantic", "runner": "auto-320"}})
+    with pytest.raises(ValueError, match="backend"):
+        DetectParams.model_validate({"backend": "yolo"})
+
+
+@pytest.mark.parametrize(("cfg", "vocabulary"), [(CenterNetConfig(), "coco"), (SemanticConfig(), "categories"),
+                                                 (Owlv2Config(), "open")])
+def test_each_backend_names_its_vocabulary(cfg, vocabulary: str) -> None:
+    assert cfg.vocabulary == vocabulary
 
 
 def check(params: DetectParams, masks: bool = True, k: int = K) -> None:
@@ -153,3 +179,28 @@ def test_queries_of_another_episode_are_ignored(caplog: pytest.LogCaptureFixture
     assert s.step({"obs": obs(0, "sofa"), "queries": q})["detections"].meta.target_labels == ["couch"]
     q = received({}, m.QueriesMeta(index=0, episode="0", labels=["chair"]))
     assert s.step({"obs": obs(0, "sofa"), "queries": q})["detections"].meta.target_labels == ["couch", "chair"]
+
+
+def test_the_vocabulary_reaches_the_mappers_objects(caplog: pytest.LogCaptureFixture) -> None:
+    from stages.mapping.stage import MapperParams, MapperStage
+
+    mapper = MapperStage.for_test(MapperParams(), {"H": H, "W": W, "K": K, "S": 200, "F": 4}, meta_max=8192)
+    frame = obs(0, "sofa")
+    assert mapper.step({"obs": frame})["objects"].meta.vocabulary == ""  # no detections yet
+    out = stage(caplog).step({"obs": frame})["detections"]
+    objects = mapper.step({"obs": frame, "detections": received(out.arrays, out.meta, seq=1)})["objects"]
+    assert objects.meta.vocabulary == "categories"
+    assert mapper.step({"obs": obs(1, "bed")})["objects"].meta.vocabulary == "categories"  # kept: the detector's
+
+
+def test_the_oracle_profile_swaps_the_detector_whole() -> None:
+    from pathlib import Path
+
+    from pipeline.graph import load_doc
+
+    root = Path(__file__).parents[3] / "profiles"
+    base = load_doc(root / "rtnav.yaml")["stages"]["detector"]["params"]["backend"]
+    assert DetectParams.model_validate({"backend": base}).backend == CenterNetConfig(runner="auto-320")
+    swapped = load_doc(root / "rtnav-oracle.yaml")["stages"]["detector"]["params"]["backend"]
+    assert swapped == {"name": "semantic"}  # centernet's runner is not inherited
+    assert DetectParams.model_validate({"backend": swapped}).backend == SemanticConfig()

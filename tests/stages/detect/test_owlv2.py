@@ -56,3 +56,15 @@ def test_missing_weights_say_what_is_missing(tmp_path: Path, monkeypatch: pytest
     (tmp_path / "config.json").write_text("{}")
     with pytest.raises(UserError, match=r"lacks \['preprocessor_config.json', 'model weights'\]"):
         Owlv2Detector(tmp_path)
+
+
+def test_the_stage_builds_it_from_its_config(tmp_path: Path) -> None:
+    from stages.detect.stage import DetectParams, DetectStage
+
+    p = DetectParams.model_validate({"backend": {"name": "owlv2", "model_dir": str(tiny_owlv2(tmp_path)),
+                                                 "threshold": 0.05}})
+    DetectStage.check(p)  # the folder is complete
+    s = DetectStage.for_test(p, {"H": 48, "W": 80, "K": 4})
+    assert isinstance(s.detector, Owlv2Detector) and s.detector.threshold == 0.05 and s.open_set
+    s._new_episode("couch")
+    assert "couch" in s.detector.vocabulary and s.target_labels == s.detector.vocabulary

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from pipeline.errors import UserError
-from stages.detect.base import FrameInput
-from stages.detect.semantic import SemanticDetector, SemanticParams
 from stages.common.categories import CATEGORY_ID
+from stages.detect.base import FrameInput
+from stages.detect.configs import SemanticConfig
+from stages.detect.semantic import SemanticDetector
 
 
 def frame(size: int = 40, dist: float = 2.0) -> FrameInput:
@@ -23,17 +24,17 @@ def frame(size: int = 40, dist: float = 2.0) -> FrameInput:
 
 
 def test_without_noise_it_returns_the_truth() -> None:
-    p = SemanticParams(p_max=1.0, area50=1e-9, confusion=0.0, jitter=0.0, false_positives=0.0)
+    p = SemanticConfig(p_max=1.0, area50=1e-9, confusion=0.0, jitter=0.0, false_positives=0.0)
     out = SemanticDetector(p).detect(frame())
     assert out.labels == ["couch"]
     np.testing.assert_allclose(out.boxes[0], [30, 20, 70, 60])
 
 
 def test_same_seed_same_noise_and_misses_grow_with_distance() -> None:
-    a = [SemanticDetector(SemanticParams(seed=3)).detect(frame()) for _ in range(2)]
+    a = [SemanticDetector(SemanticConfig(seed=3)).detect(frame()) for _ in range(2)]
     np.testing.assert_array_equal(a[0].boxes, a[1].boxes)
-    near = SemanticDetector(SemanticParams(seed=1, false_positives=0.0))
-    far = SemanticDetector(SemanticParams(seed=1, false_positives=0.0))
+    near = SemanticDetector(SemanticConfig(seed=1, false_positives=0.0))
+    far = SemanticDetector(SemanticConfig(seed=1, false_positives=0.0))
     hits_near = sum(len(near.detect(frame(dist=2.0))) for _ in range(200))
     hits_far = sum(len(far.detect(frame(dist=8.0))) for _ in range(200))
     assert hits_near > 150 and hits_far < 0.5 * hits_near

@@ -180,12 +180,13 @@ def test_a_fused_node_cannot_be_fetched_and_a_bad_variant_is_named() -> None:
 def test_the_stage_param_offers_every_preset() -> None:
     from typing import get_args
 
+    from stages.detect.configs import CenterNetConfig
     from stages.detect.stage import DetectParams
 
-    assert set(get_args(DetectParams.model_fields["runner"].annotation)) == set(RUNNER_NAMES)
-    assert DetectParams(runner="bf16-384").runner == "bf16-384"
+    assert set(get_args(CenterNetConfig.model_fields["runner"].annotation)) == set(RUNNER_NAMES)
+    assert DetectParams(backend={"name": "centernet", "runner": "bf16-384"}).backend.runner == "bf16-384"
     with pytest.raises(ValueError, match="runner"):
-        DetectParams(runner="int8")
+        DetectParams(backend={"name": "centernet", "runner": "int8"})
 
 
 @pytest.mark.parametrize("kind", ["ties", "normal", "sparse", "negative"])
