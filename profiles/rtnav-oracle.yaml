@@ -10,9 +10,9 @@ channels:
       category: {dtype: int32, shape: [240, 320]}
 stages:
   detector:
-    params: {backend: semantic}
+    params: {backend: {name: semantic}}
   vlm:
-    params: {backend: oracle}
+    params: {backend: {name: oracle}}
   planner:
     # the paper's thresholds, for a confident VLM; the synonyms step against the semantic detector's labels
     params: {policy: {accept_p_yes: 0.9, reject_p_yes: 0.5}, synonyms: true, vocabulary: categories}
