@@ -14,11 +14,10 @@ the consumers take it from the detector instead of being told it by hand.
 
 from __future__ import annotations
 
-from typing import Annotated, Any
-
 import numpy as np
-from pydantic import BaseModel, Field, field_validator
+from pydantic import BaseModel, Field
 
+from pipeline.choice import Choice
 from pipeline.errors import UserError
 from pipeline.ports import Port
 from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext, StageParams
@@ -28,19 +27,13 @@ from stages.detect.configs import CenterNetConfig, Owlv2Config, SemanticConfig
 from stages.detect.masks import box_mask, floor_pixels
 from stages.detect.vocab import default_embedder, match_labels, phrases
 
-DetectorChoice = Annotated[CenterNetConfig | Owlv2Config | SemanticConfig, Field(discriminator="name")]
+DetectorChoice = Choice(CenterNetConfig, Owlv2Config, SemanticConfig)
 
 
 class DetectParams(StageParams):
     backend: DetectorChoice = Field(default_factory=CenterNetConfig)
     match_threshold: float = Field(default=0.6, ge=0, le=1)
     masks: bool = True  # box-prompted depth masks (the MobileSAM stand-in); false: the whole box
-
-    @field_validator("backend", mode="before")
-    @classmethod
-    def _by_name(cls, v: Any) -> Any:
-        """`backend: semantic` is short for `backend: {name: semantic}`."""
-        return {"name": v} if isinstance(v, str) else v
 
 
 class DetectStage(Stage):

@@ -17,11 +17,10 @@ taken up without a new state.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any
 
 import numpy as np
-from pydantic import Field, field_validator
 
+from pipeline.choice import Choice
 from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext, StageParams
 from stages.common import messages as m
 from stages.common.robot import Pose
@@ -30,22 +29,11 @@ from stages.nav.executor import Executor, Situation
 from stages.nav.path_stage import BUMPS_USED
 from stages.nav.velocity import VelocityConfig, VelocityExecutor
 
-ExecutorConfig = Annotated[VelocityConfig | DiscreteConfig, Field(discriminator="name")]
+ExecutorConfig = Choice(VelocityConfig, DiscreteConfig)
 
 
 class NavParams(StageParams):
     executor: ExecutorConfig = VelocityConfig()
-
-    @field_validator("executor", mode="before")
-    @classmethod
-    def _by_name(cls, value: Any) -> Any:
-        """`executor: discrete` is short for `{name: discrete}`; a mapping without a name is the
-        default executor's (`velocity`)."""
-        if isinstance(value, str):
-            return {"name": value}
-        if isinstance(value, dict) and "name" not in value:
-            return {"name": "velocity", **value}
-        return value
 
 
 def executor_for(cfg: VelocityConfig | DiscreteConfig) -> Executor:

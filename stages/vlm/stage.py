@@ -24,10 +24,10 @@ Figures, all from the service's `Stats` (the one count of the VLM's work):
 from __future__ import annotations
 
 import time
-from typing import Annotated, Any
 
-from pydantic import BaseModel, Field, field_validator
+from pydantic import BaseModel, Field
 
+from pipeline.choice import Choice
 from pipeline.stage import Column, Inputs, Out, Outputs, Stage, StageContext, StageParams
 from stages.common import messages as m
 from stages.vlm.backends.local import LocalConfig
@@ -36,18 +36,12 @@ from stages.vlm.backends.oracle import OracleConfig
 from stages.vlm.queue import Pending
 from stages.vlm.service import VlmService
 
-BackendChoice = Annotated[LocalConfig | OpenAIConfig | OracleConfig, Field(discriminator="name")]
+BackendChoice = Choice(LocalConfig, OpenAIConfig, OracleConfig)
 
 
 class VlmParams(StageParams):
     backend: BackendChoice = Field(default_factory=LocalConfig)
     results_every_s: float = Field(default=2.0, gt=0)
-
-    @field_validator("backend", mode="before")
-    @classmethod
-    def _by_name(cls, v: Any) -> Any:
-        """`backend: oracle` is short for `backend: {name: oracle}`."""
-        return {"name": v} if isinstance(v, str) else v
 
 
 COLUMNS = [Column("vlm_backend", "vlm"), Column("vlm_answered", "answers"), Column("vlm_failed", "errors"),
