@@ -26,7 +26,7 @@ from stages.detect.base import Detections, FrameInput
 from stages.detect.centernet import RUNNERS, CenterNetDetector
 from stages.detect.centernet_model import DETECTIONS, INPUT, KEYPOINTS, centernet_outputs, load_centernet
 from stages.detect.cpu_bf16 import bf16_convolutions
-from stages.detect.reference_check import load_fixtures
+from tools.reference_check import load_fixtures
 
 _FLOPS: dict[int, float] = {}
 

@@ -41,10 +41,10 @@ from pipeline.errors import UserError
 from stages.detect.base import Detections, FrameInput
 from stages.detect.centernet import COCO_LABELS, RUNNER_NAMES, CenterNetDetector, query_readout, query_thresholds
 from stages.detect.masks import box_mask, floor_pixels, mask_iou
-from stages.detect.reference_check import max_abs_err_vs_reference
 from stages.detect.vocab import match_labels
 from stages.sim.assets.catalogue import load_catalogue
 from stages.sim.render import FLAT, LIT, CameraConfig, ShadingConfig
+from tools.reference_check import max_abs_err_vs_reference
 
 CATEGORIES = ("couch", "bed", "toilet", "tv", "chair", "plant")
 GOAL_NAME = {"couch": "sofa", "bed": "bed", "toilet": "toilet", "tv": "tv_monitor", "chair": "chair",

@@ -67,7 +67,7 @@ VERIFY_TEXT = (
 # It has no chat template and ignores instructions (it answered "yes" to every instruction prompt
 # above, p_yes 0.79-0.94 for true and false alike); after two answered examples it follows the
 # "Answer: Yes/No" pattern (yes+no mass 0.8-0.99) and separates true from false a little
-# (`python -m stages.vlm.probe`; the verify header was picked on those 12 probes: calibrate on `val`).
+# (`python -m tools.vlm_probe`; the verify header was picked on those 12 probes: calibrate on `val`).
 
 FEWSHOT_VERIFY = (  # short answered questions about kinds, then the description: the best of 4 headers tried
     "Question: Is a sofa a couch?\nAnswer: Yes\n\nQuestion: Is a lamp a bed?\nAnswer: No\n\n"

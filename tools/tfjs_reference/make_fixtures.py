@@ -36,7 +36,7 @@ sys.path.insert(0, str(ROOT))
 
 from stages.detect.assets import NPM_VERSION, centernet_model_json  # noqa: E402
 from stages.detect.centernet_model import COCO_LABELS, DETECTIONS, KEYPOINTS, OUTPUTS, WH, load_centernet  # noqa: E402
-from stages.detect.reference_check import FIXTURES, INDOOR_LABELS  # noqa: E402
+from tools.reference_check import FIXTURES, INDOOR_LABELS  # noqa: E402
 
 KP_SAMPLES = 8192
 SIZE = 512

@@ -5,7 +5,7 @@ A yes/no question is one `eval()` of a few-shot completion prompt (the packaged 
 base model, which follows answered examples, not instructions: prompts.py) and the last token's
 logits: p_yes = P(yes) / (P(yes) + P(no)), each word's probability summed over its single-token
 variants (yes, Yes, YES, with and without the leading space). `create_completion(logprobs=...)`
-would need `logits_all` and cost ~5x more (ANCHORS.md section 5). The few-shot examples are kept
+would need `logits_all` and cost ~5x more (measured here when this backend was written). The few-shot examples are kept
 in the KV cache, so a question costs only its own words. The alias list is a greedy generation
 of at most `synonym_max_tokens` tokens.
 """
@@ -157,7 +157,7 @@ class LocalBackend(ModelBackend):
 
 
 def _no_extra_bufts(llama_cls) -> dict:
-    """ggml's extra buffer types (AMX) crashed with SIGILL on this VM (ANCHORS.md section 5): off where
+    """ggml's extra buffer types (AMX) crashed with SIGILL on this VM: off where
     this llama_cpp lets us say so; the install step also builds without AMX."""
     import inspect
 

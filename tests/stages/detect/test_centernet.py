@@ -20,7 +20,7 @@ from stages.detect.centernet import (
     query_readout,
     query_thresholds,
 )
-from stages.detect.reference_check import load_fixtures
+from tools.reference_check import load_fixtures
 
 
 def raw_rows(*rows: tuple[float, ...]) -> np.ndarray:

@@ -12,8 +12,8 @@ from stages.common.messages import VlmRequestMeta
 from stages.vlm.backends.base import Job
 from stages.vlm.backends.local import LocalBackend, LocalConfig
 from stages.vlm.errors import VlmFailure
-from stages.vlm.probe import PROBES
 from tests.stages.vlm.helpers import req
+from tools.vlm_probe import PROBES
 
 pytestmark = pytest.mark.slow
 

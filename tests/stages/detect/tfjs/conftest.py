@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from pipeline.errors import UserError
-from stages.detect.reference_check import load_fixtures
+from tools.reference_check import load_fixtures
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -14,8 +14,8 @@ from stages.detect import centernet
 from stages.detect.centernet import RUNNER_NAMES, RUNNERS, CenterNetDetector, resolve_runner
 from stages.detect.centernet_model import DETECTIONS, KEYPOINTS, WH, load_centernet
 from stages.detect.cpu_bf16 import bf16_convolutions
-from stages.detect.reference_check import fixture_errors
 from stages.detect.tfjs import GraphModel
+from tools.reference_check import fixture_errors
 
 TOL = 1e-3  # as the reference runner: boxes, scores, keypoints
 WH_TOL = 2.5e-3  # as the reference runner (see test_graph: accumulation order, TF.js's own rounding)

@@ -16,8 +16,8 @@ import torch
 
 from pipeline.errors import UserError
 from stages.detect.centernet_model import COCO_LABELS, DETECTIONS, centernet_raw, load_centernet
-from stages.detect.reference_check import FIXTURES, INDOOR_LABELS, fixture_errors
 from stages.detect.tfjs import GraphModel, resize_bilinear, same_pads, strided_slice, top_k
+from tools.reference_check import FIXTURES, INDOOR_LABELS, fixture_errors
 
 TOL = 1e-3
 # wh is 16x a float32 conv output of magnitude up to ~18 at the end of ~60 convs; TF.js and torch accumulate

@@ -17,7 +17,7 @@ from pipeline.errors import UserError
 from stages.detect.centernet_model import DETECTIONS, KEYPOINTS, OUTPUTS, WH, centernet_outputs
 from stages.detect.tfjs import GraphModel
 
-FIXTURES = Path(__file__).resolve().parents[2] / "tests" / "stages" / "detect" / "fixtures"
+FIXTURES = Path(__file__).resolve().parents[1] / "tests" / "stages" / "detect" / "fixtures"
 FIXTURE_NAMES = ("render_a", "render_b", "noise", "gradient", "render_small")
 # COCO labels a furnished apartment can plausibly show.
 INDOOR_LABELS = ("chair", "couch", "potted plant", "bed", "dining table", "toilet", "tv", "sink", "refrigerator",

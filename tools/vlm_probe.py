@@ -1,8 +1,8 @@
 """p_yes of a backend on a few verify questions whose answer is known, and its latency per call.
 
-    python -m stages.vlm.probe                      # the local Gemma model, in process
-    python -m stages.vlm.probe --backend openai --base-url http://127.0.0.1:8000/v1
-    python -m stages.vlm.probe --backend openai --endpoint completions --prompt-style fewshot  # llama.cpp + Gemma
+    python -m tools.vlm_probe                      # the local Gemma model, in process
+    python -m tools.vlm_probe --backend openai --base-url http://127.0.0.1:8000/v1
+    python -m tools.vlm_probe --backend openai --endpoint completions --prompt-style fewshot  # llama.cpp + Gemma
 
 What the planner needs to set its per-backend acceptance threshold (a start: calibrate on `val`
 episodes). Each line: truth, p_yes, ms, the question's target and description.
