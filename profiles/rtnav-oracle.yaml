@@ -15,4 +15,4 @@ stages:
     params: {backend: {name: oracle}}
   planner:
     # the paper's thresholds, for a confident VLM; the synonyms step against the semantic detector's labels
-    params: {policy: {accept_p_yes: 0.9, reject_p_yes: 0.5}, synonyms: true, vocabulary: categories}
+    params: {policy: {accept_p_yes: 0.9, reject_p_yes: 0.5}, synonyms: true}

@@ -50,7 +50,7 @@ stages:
     # 12 `val` episodes (README: calibrating the acceptance threshold): 33 verifications of 8
     # objects, all true, the lowest best-p_yes of a true object 0.63; no false candidate came up, so
     # 0.62 (the probe's) stays, just under it.
-    params: {policy: {accept_p_yes: 0.62, reject_p_yes: 0.56}, synonyms: false, vocabulary: coco}
+    params: {policy: {accept_p_yes: 0.62, reject_p_yes: 0.56}, synonyms: false}
     restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
   path:  # fast marching off the control loop: nav never waits for a plan (a long plan skips states)
     impl: stages.nav.path_stage:PathStage

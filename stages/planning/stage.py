@@ -1,31 +1,38 @@
-"""The planner stage: RTNav's decision loop (~20 Hz) over the state, the maps' frontiers and object
+"""The planner stage: RTNav's decision loop (~10 Hz) over the state, the maps' frontiers and object
 graph, navigation's status and the VLM's answers; it writes the goal and the VLM requests.
 
-It never waits for the VLM: requests go out on a ring and answers fold in when they arrive. Every
-decision is appended, with its time, inputs and reason, to `decisions.jsonl` in the run folder.
+It never waits for the VLM: requests go out on a ring (all of a step's in that step) and answers
+fold in when they arrive. Its clock is the context's (`ctx.now_ns()`), the one the VLM's deadlines
+are on. Every decision is appended, with its time, inputs and reason, to `decisions.jsonl` in the
+run folder. The synonyms step ranks the labels of the vocabulary the detector reports in (the
+objects' `vocabulary`), so planner and detector never have to agree on it by hand.
+
+Per episode it reports what only it knows (the VLM stage reports the calls, errors and latencies):
+`planner_requests` (requests sent, by kind) and `planner_ignored` (answers it could not use, by why:
+`choice_stale`, `choice_ignored`, `verdict_ignored`, `synonyms_ignored`).
 """
 
 from __future__ import annotations
 
 import json
-from typing import IO, Literal
+from collections import Counter
+from typing import IO
 
 import numpy as np
 from pydantic import Field
 
 from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext, StageParams
 from stages.common import messages as m
-from stages.planning.policy import PolicyConfig, Request, RtnavPolicy, View
-from stages.planning.synonyms import VocabularyRanker, vocabulary_of
+from stages.planning.policy import PolicyConfig, RtnavPolicy, View
+from stages.planning.synonyms import VOCABULARIES, VocabularyRanker, vocabulary_of
+
+IGNORED = ("choice_stale", "choice_ignored", "verdict_ignored", "synonyms_ignored")
 
 
 class PlannerParams(StageParams):
     policy: PolicyConfig = PolicyConfig()  # every number the decisions take; the backend's thresholds here
-    # RTNav's synonyms step at each episode's start (needs the VLM and a `queries` channel to the
-    # detector); `vocabulary` names the detector's label set: coco (centernet), categories
-    # (semantic), open (owlv2)
+    # RTNav's synonyms step at each episode's start (needs the VLM and a `queries` channel to the detector)
     synonyms: bool = False
-    vocabulary: Literal["coco", "categories", "open"] = "coco"
     synonym_floor: float = Field(default=0.5, ge=0, le=1)  # MiniLM similarity a label needs to be asked about
 
 
@@ -38,59 +45,67 @@ class PlannerStage(Stage):
     def setup(self, ctx: StageContext) -> None:
         p: PlannerParams = ctx.params
         self.has_vlm = "vlm_requests" in ctx.channels
-        ranker = None
+        self.vocabulary = ""  # the detector's, from the objects
+        self.rankers: dict[str, VocabularyRanker] = {}
         if p.synonyms and self.has_vlm:
-            ranker = VocabularyRanker(vocabulary_of(p.vocabulary), floor=p.synonym_floor)
-            ranker(["warm up"])  # the embedding model loads now, not on the clock
+            from stages.detect.vocab import default_embedder
+
+            embed = default_embedder()  # one model for every vocabulary, loaded now, not on the clock
+            self.rankers = {v: VocabularyRanker(vocabulary_of(v), embed=embed, floor=p.synonym_floor)
+                            for v in VOCABULARIES}
+            embed(["warm up"])
             if "queries" not in ctx.channels:
                 ctx.log.warning("synonyms: no queries channel to the detector; confirmed synonyms only logged")
-        self.policy = RtnavPolicy(p.policy, ranker)
+        self.policy = RtnavPolicy(p.policy, self._rank if self.rankers else None)
         self.log: IO[str] | None = open(ctx.run_dir / "decisions.jsonl", "a") if ctx.run_dir else None  # noqa: SIM115
         self.records: list[dict] = []  # kept when there is no run folder (unit tests)
-        self.outbox: list[Request] = []
         self.episode: int | None = None
-        self.calls: dict[str, int] = {}
-        self.latencies: list[float] = []
-        self.vlm_errors: dict[str, int] = {}
+        self.sent: Counter[str] = Counter()
+        self.ignored: Counter[str] = Counter()
+
+    def _rank(self, aliases: list[str]) -> list[str]:
+        """The detector's labels nearest to the VLM's aliases, in the vocabulary it reports in."""
+        ranker = self.rankers.get(self.vocabulary)
+        if ranker is None:
+            self.ctx.log.warning("synonyms: the detector's vocabulary is not known yet (%r): nothing to rank",
+                                 self.vocabulary)
+            return []
+        return ranker(aliases)
 
     def step(self, inputs: Inputs) -> Outputs | None:
         state = inputs["state"]
         if state is None or state.meta.done:
             return None
         s: m.StateMeta = state.meta
-        now_s = state.write_ns / 1e9
+        now_s = self.ctx.now_ns() / 1e9
         fr, ob, nav = inputs["frontiers"], inputs["objects"], inputs["nav_status"]
         frontiers = []
         if fr is not None and fr.meta.index == s.index:
             frontiers = [tuple(p) for p in np.asarray(fr.arrays["waypoints"])[: fr.meta.n].tolist()]
-        objects, labels = ([], []) if ob is None or ob.meta.index != s.index else (ob.meta.objects,
-                                                                                   ob.meta.target_labels)
+        objects, labels = [], []
+        if ob is not None and ob.meta.index == s.index:
+            objects, labels = ob.meta.objects, ob.meta.target_labels
+            self.vocabulary = ob.meta.vocabulary or self.vocabulary
         answers = [a.meta for a in inputs.get("vlm_answers") or []]
         if s.index != self.episode:
             self._report()
             self.episode = s.index
-        for a in answers:
-            if a.index == s.index:
-                self.latencies.append(a.latency_ms)
-                if a.error:
-                    self.vlm_errors[a.error] = self.vlm_errors.get(a.error, 0) + 1
         x, z, yaw, _ = (float(v) for v in state.arrays["pose"])
         view = View(now_s, s.index, s.category, (x, z, yaw), frontiers, objects, labels,
                     nav.meta if nav is not None and nav.meta.index == s.index else None, answers)
         self.policy.expire(now_s)
         decision = self.policy.tick(view)
         out: Outputs = {"goal": Out({}, decision.goal)}
-        self.outbox += decision.requests
-        self.outbox = [r for r in self.outbox if r.deadline_s > now_s]
-        if self.has_vlm and self.outbox:  # one message per port and step: the rest go next tick (50 ms)
-            req = self.outbox.pop(0)
-            self.calls[req.kind] = self.calls.get(req.kind, 0) + 1
-            out["vlm_requests"] = Out({}, m.VlmRequestMeta(
-                id=req.id, kind=req.kind, index=s.index, target=s.category, text=req.text,
-                candidates=req.candidates, points=req.points, deadline_ns=int(req.deadline_s * 1e9)))
+        if self.has_vlm and decision.requests:
+            self.sent.update(r.kind for r in decision.requests)
+            out["vlm_requests"] = [Out({}, m.VlmRequestMeta(
+                id=r.id, kind=r.kind, index=s.index, target=s.category, text=r.text, candidates=r.candidates,
+                points=r.points, deadline_ns=int(r.deadline_s * 1e9))) for r in decision.requests]
         if decision.queries is not None and "queries" in self.ctx.channels:
             out["queries"] = Out({}, m.QueriesMeta(index=s.index, episode=s.episode, labels=decision.queries))
         for rec in decision.records:
+            if rec["kind"] in IGNORED:
+                self.ignored[rec["kind"]] += 1
             self._write(rec)
         return out
 
@@ -102,14 +117,11 @@ class PlannerStage(Stage):
         self.log.flush()
 
     def _report(self) -> None:
-        """The episode's VLM figures: calls by kind, answer latency p50/p95, errors by kind."""
+        """The episode's figures that only the planner knows."""
         if self.episode is not None:
-            lat = np.asarray(self.latencies) if self.latencies else None
-            self.ctx.write_record("episodes", self.episode, {
-                "vlm_calls": dict(self.calls), "vlm_errors": dict(self.vlm_errors),
-                "vlm_latency_p50_ms": round(float(np.percentile(lat, 50)), 1) if lat is not None else None,
-                "vlm_latency_p95_ms": round(float(np.percentile(lat, 95)), 1) if lat is not None else None})
-        self.calls, self.latencies, self.vlm_errors = {}, [], {}
+            self.ctx.write_record("episodes", self.episode, {"planner_requests": dict(self.sent),
+                                                             "planner_ignored": dict(self.ignored)})
+        self.sent, self.ignored = Counter(), Counter()
 
     def teardown(self) -> None:
         self._report()
