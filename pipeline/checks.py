@@ -10,6 +10,7 @@ from pydantic import BaseModel
 from pipeline.errors import GraphError
 from pipeline.graph import Graph
 from pipeline.impl import ImplError, resolve_impl, validate_params
+from pipeline.layouts import check_meta_budget, derive_layouts
 from pipeline.ports import PortError, check_ports
 from pipeline.stage import Stage
 
@@ -23,9 +24,8 @@ class Resolved:
     dims: dict[str, int]
 
 
-def resolve_stage(graph: Graph, stage: str, file: str, impl: str | None = None) -> Resolved:
-    """Import the stage's implementation (or `impl`, for a swap), validate its params, and check its
-    ports against the channels they are mapped to."""
+def load_stage(graph: Graph, stage: str, file: str, impl: str | None = None) -> tuple[type[Stage], BaseModel]:
+    """Import the stage's implementation (or `impl`, for a swap) and validate its params."""
     d = graph.stages[stage]
     try:
         cls = resolve_impl(impl or d.impl)
@@ -36,12 +36,25 @@ def resolve_stage(graph: Graph, stage: str, file: str, impl: str | None = None) 
     except ImplError as exc:
         raise GraphError(file, f"stages.{stage}.params" + (f".{exc.subpath}" if exc.subpath else ""),
                          str(exc)) from None
+    return cls, params
+
+
+def resolve_stage(graph: Graph, stage: str, file: str, impl: str | None = None) -> Resolved:
+    """Import the stage's implementation (or `impl`, for a swap), validate its params, and check its
+    ports against the channels they are mapped to (the graph's layouts resolved: `resolve_graph`)."""
+    return _check_stage(graph, stage, file, *load_stage(graph, stage, file, impl))
+
+
+def _check_stage(graph: Graph, stage: str, file: str, cls: type[Stage], params: BaseModel) -> Resolved:
+    d = graph.stages[stage]
     channels = {c: (graph.channels[c].kind, graph.channels[c].message_spec())
                 for c in (*d.reads.values(), *d.writes.values())}
+    ports = cls.ports(params)
     try:
-        dims = check_ports(cls, cls.ports(params), d.reads, d.writes, channels, cls.dims(params))
+        dims = check_ports(cls, ports, d.reads, d.writes, channels, cls.dims(params))
     except PortError as exc:
         raise GraphError(file, f"stages.{stage}.{exc.path}", str(exc)) from None
+    check_meta_budget(graph, stage, ports[1], file)
     try:
         cls.check(params)
     except ValueError as exc:
@@ -52,6 +65,12 @@ def resolve_stage(graph: Graph, stage: str, file: str, impl: str | None = None) 
 def check_graph(graph: Graph, file: str) -> dict[str, Resolved]:
     """Every read has exactly one writer, triggers form no cycle, impls exist, accept their params and
     fit their channels. Returns each stage's resolved implementation."""
+    return resolve_graph(graph, file)[1]
+
+
+def resolve_graph(graph: Graph, file: str) -> tuple[Graph, dict[str, Resolved]]:
+    """`check_graph`, and the graph with its channels' layouts filled in from the writers' ports where
+    the file leaves them out (`pipeline.layouts`): what channels are created from."""
     names = ", ".join(graph.channels) or "none"
     writers: dict[str, str] = {}
     for stage, d in graph.stages.items():
@@ -87,7 +106,9 @@ def check_graph(graph: Graph, file: str) -> dict[str, Resolved]:
             raise GraphError(file, f"channels.{ch}.max_readers", f"{len(readers)} ports read it; expected at "
                              f"least {len(readers) + 1} (one spare for a hot swap)")
     _check_trigger_cycles(graph, writers, file)
-    return {stage: resolve_stage(graph, stage, file) for stage in graph.stages}
+    loaded = {stage: load_stage(graph, stage, file) for stage in graph.stages}
+    graph = derive_layouts(graph, loaded, file)
+    return graph, {stage: _check_stage(graph, stage, file, *loaded[stage]) for stage in graph.stages}
 
 
 def _check_trigger_cycles(graph: Graph, writers: dict[str, str], file: str) -> None:

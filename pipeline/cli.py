@@ -11,7 +11,7 @@ import math
 import sys
 from pathlib import Path
 
-from pipeline.checks import check_graph
+from pipeline.checks import resolve_graph
 from pipeline.control import request
 from pipeline.errors import UserError
 from pipeline.graph import Graph, load_graph
@@ -56,8 +56,7 @@ def load_checked(path: str, clock: str | None = None, sets: list[str] | None = N
     sets = list(sets or [])
     if args is not None:
         sets += short_form_overrides(path, args, sets)
-    graph = load_graph(path, sets).with_clock(clock)
-    check_graph(graph, path)
+    graph, _ = resolve_graph(load_graph(path, sets).with_clock(clock), path)
     return graph
 
 

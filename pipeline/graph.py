@@ -3,12 +3,14 @@
     clock: real | sync
     channels:
       frames: {kind: slot, cells: 3, meta_max: 4096, arrays: {rgb: {dtype: uint8, shape: [240, 320, 3]}}}
-      events: {kind: ring, depth: 16, policy: overwrite, arrays: {}}
+      events: {kind: ring, depth: 16, policy: overwrite}
     stages:
       camera: {impl: stages.toy:FrameSource, rate_hz: 30, budget_ms: 10, writes: [frames]}
       relay:  {impl: stages.toy:PassThrough, trigger: in, budget_ms: 5, reads: {in: frames}, writes: {out: events}}
 
-`reads`/`writes` map the stage's ports to channels (a list maps each port to the channel of its
+A channel's `arrays` and `meta_max` may be left out: they then come from its writer's port
+(`pipeline.layouts`: `events` above carries what `frames` does); `pipeline.checks.resolve_graph`
+fills them in. `reads`/`writes` map the stage's ports to channels (a list maps each port to the channel of its
 name); `trigger` names a read port. A file may start from another (`extends: base.yaml`, relative
 to the file): mappings merge key by key, any other value replaces, and `null` removes a key (a
 stage, a channel, a param). `overrides` (`stages.mapper.params.px_per_m=10`, the CLI's `--set`)
@@ -27,7 +29,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from pipeline.errors import GraphError
 from shm import ArraySpec, MessageSpec, SpecError
+from shm.layout import MAX_META_BYTES
 
+DEFAULT_META_MAX = 4096  # a channel's meta_max where neither the file nor a bounded meta schema gives one
 NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,47}$")
 IMPL = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
 
@@ -43,16 +47,28 @@ class ArrayDecl(Strict):
 
 class ChannelDecl(Strict):
     kind: Literal["slot", "ring"]
-    arrays: dict[str, ArrayDecl] = Field(default_factory=dict)
-    meta_max: int = Field(default=4096, ge=0, le=1 << 20)
+    # None: taken from the writer's port (pipeline.layouts); given arrays override the port's, one by one
+    arrays: dict[str, ArrayDecl] | None = None
+    meta_max: int | None = Field(default=None, ge=0, le=MAX_META_BYTES)  # None: the port's meta worst case
     cells: int = Field(default=3, ge=2, le=64, description="slot cells")
     depth: int = Field(default=8, ge=2, le=1024, description="ring depth")
     policy: Literal["overwrite", "block"] = "overwrite"
     max_readers: int = Field(default=8, ge=1, le=32)
 
+    @property
+    def resolved(self) -> bool:
+        return self.arrays is not None and self.meta_max is not None
+
     def message_spec(self) -> MessageSpec:
-        return MessageSpec(tuple(ArraySpec(n, a.dtype, tuple(a.shape)) for n, a in self.arrays.items()),
-                           meta_max=self.meta_max)
+        """The channel's spec; its layout must be resolved (`pipeline.checks.resolve_graph`)."""
+        if self.arrays is None or self.meta_max is None:
+            raise RuntimeError("the channel's layout is not resolved (pipeline.checks.resolve_graph)")
+        return self.declared_spec()
+
+    def declared_spec(self) -> MessageSpec:
+        """The spec of what the file declares (what it leaves out: no arrays, the default meta_max)."""
+        return MessageSpec(tuple(ArraySpec(n, a.dtype, tuple(a.shape)) for n, a in (self.arrays or {}).items()),
+                           meta_max=DEFAULT_META_MAX if self.meta_max is None else self.meta_max)
 
 
 class RestartDecl(Strict):
@@ -130,6 +146,11 @@ class Graph(Strict):
     def writer_of(self, channel: str) -> str | None:
         return next((s for s, d in self.stages.items() if channel in d.writes.values()), None)
 
+    @property
+    def resolved(self) -> bool:
+        """Every channel's layout is known (taken from the writers' ports where the file left it out)."""
+        return all(c.resolved for c in self.channels.values())
+
 
 def _path(loc: tuple[Any, ...]) -> str:
     out = ""
@@ -187,7 +208,7 @@ def parse_graph(doc: Any, file: str) -> Graph:
                                  "letters, digits, '_' or '-' (at most 48)")
     for name, ch in graph.channels.items():
         try:
-            ch.message_spec()
+            ch.declared_spec()
         except SpecError as exc:
             raise GraphError(file, f"channels.{name}.arrays", str(exc)) from None
     return graph

@@ -14,7 +14,7 @@ from types import TracebackType
 import numpy as np
 
 from pipeline.channels import Channel, attach_readers, attach_writers, close_and_unlink, create_graph_channels
-from pipeline.checks import check_graph, topological_order
+from pipeline.checks import resolve_graph, topological_order
 from pipeline.context import make_context, set_up
 from pipeline.graph import Graph
 from pipeline.profile import stage_profile
@@ -29,9 +29,9 @@ class LocalPipeline:
     def __init__(self, graph: Graph, run: str | None = None, source: str = "<graph>", run_dir: Path | None = None):
         global _runs
         _runs += 1
-        self.graph = graph
+        self.graph, impls = resolve_graph(graph, source)  # the layouts the file leaves out, from the ports
+        graph = self.graph
         self.run_id = run or f"local{os.getpid()}-{_runs}"
-        impls = check_graph(graph, source)
         self.order = topological_order(graph)
         self.channels: dict[str, Channel] = create_graph_channels(self.run_id, graph)
         self.runners: dict[str, StageRunner] = {}

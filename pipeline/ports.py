@@ -8,8 +8,10 @@ A graph maps each port to a channel (`reads: {obs: camera_front}`; a list `reads
 port to the channel of the same name). `check_ports` compares every mapped channel with the
 declaration: array names, dtypes and shapes, where a shape may use symbols (`H`, `W`, `K`) that are
 bound from the stage's params (`Stage.dims`) or by the first channel that uses them, and must then
-agree everywhere. The bound symbols reach the stage as `ctx.dims`. A port's `meta` schema (a
-pydantic model) is validated on every message the runner hands the stage and every one it writes.
+agree everywhere. The bound symbols reach the stage as `ctx.dims`. A channel the graph leaves
+without arrays takes its writer port's, its symbols bound the same way (`pipeline.layouts`). A
+port's `meta` schema (a pydantic model) is validated on every message the runner hands the stage
+and every one it writes; where it is bounded, it bounds the channel's `meta_max`.
 """
 
 from __future__ import annotations
@@ -106,6 +108,19 @@ class _Binder:
         for k, v in new.items():
             self.dims[k], self.where[k] = v, where
         return None
+
+
+def bind_from(dims: Mapping[str, int], known: list[tuple[Port, Mapping[str, tuple[int, ...]]]]) -> dict[str, int]:
+    """The symbols `dims` and the known channels bind (each a port with its channel's array shapes),
+    as `check_ports` binds them; what does not fit is left to `check_ports` to report."""
+    binder = _Binder(dims)
+    for port, shapes in known:
+        if port.any_arrays:
+            continue
+        for name, want in port.arrays.items():
+            if name in shapes:
+                binder.match(want.shape, shapes[name], "")
+    return binder.dims
 
 
 def check_ports(stage_cls: type, port_decls: tuple[Mapping[str, Port], Mapping[str, Port]],

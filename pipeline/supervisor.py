@@ -25,6 +25,7 @@ import numpy as np
 import yaml
 
 from pipeline.channels import Channel, close_and_unlink, create_graph_channels
+from pipeline.checks import resolve_graph
 from pipeline.control import ControlServer
 from pipeline.graph import IMPL, Graph, StageDecl
 from pipeline.internal import (
@@ -95,7 +96,9 @@ class StageState:
 
 class Supervisor:
     def __init__(self, graph: Graph, graph_file: str, run_dir: Path):
-        self.graph = graph
+        # the channels' layouts as created (and handed to every stage process), taken from the ports
+        # where the file leaves them out
+        self.graph = graph if graph.resolved else resolve_graph(graph, graph_file)[0]
         self.graph_file = graph_file
         self.run_dir = run_dir
         self.run_id = run_id_for(run_dir)

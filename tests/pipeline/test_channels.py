@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from pipeline.channels import create_graph_channels
+from pipeline.checks import resolve_graph
 from pipeline.errors import UserError
 from pipeline.graph import parse_graph
 
@@ -15,4 +16,4 @@ def test_oversized_graph_is_refused_before_any_segment(run_id: str) -> None:
            "stages": {"a": {"impl": "stages.toy:FrameSource", "rate_hz": 1, "budget_ms": 1,
                             "writes": {"frames": "big"}}}}
     with pytest.raises(UserError, match=r"need \d+ MiB of shared memory, /dev/shm has \d+ MiB free"):
-        create_graph_channels(run_id, parse_graph(doc, "<test>"))
+        create_graph_channels(run_id, resolve_graph(parse_graph(doc, "<test>"), "<test>")[0])
