@@ -148,44 +148,75 @@ class StageRunner:
             primary = primary[-1] if primary else None
         return inputs, primary, borrows
 
+    def _messages(self, port: str, out: Any) -> list[tuple[dict[str, np.ndarray], Any, Out]]:
+        """The checked (arrays, meta) of each message a step returned for `port`: one `Out` (or a dict
+        of arrays), or for a ring a list of them, written in order."""
+        w = self.writers.get(port)
+        if w is None:
+            raise StageError(f"stage {self.name!r}: step() wrote port {port!r}, which is not one of its "
+                             f"mapped write ports {list(self.decl.writes)}")
+        if isinstance(out, list) and not isinstance(w, Ring):
+            raise StageError(f"{self._where[port]}: step() returned a list of {len(out)} for a slot, which takes "
+                             "one Out (only a ring takes several messages in one step)")
+        msgs = []
+        for o in out if isinstance(out, list) else [out]:
+            o = o if isinstance(o, Out) else Out(o)
+            msgs.append((w.cells.layout.check_arrays(o.arrays, w.channel),
+                         dump_meta(self.out_ports.get(port), o.meta, self._where[port]), o))
+        return msgs
+
+    def _fill(self, w: Slot | Ring, checked: dict[str, np.ndarray], meta: Any, out: Out,
+              primary: Received | None) -> Loan | None:
+        """A loaned cell holding the message (None: a `block` ring stayed full, counted)."""
+        try:
+            ln = w.begin_loan(BLOCK_TIMEOUT_S)
+        except RingFullTimeout:
+            self.stats.publish_timeouts += 1
+            return None
+        for name, src in checked.items():
+            np.copyto(ln.arrays[name], src, casting="no")
+        ln.meta = meta
+        ln.sim_time = out.sim_time if out.sim_time is not None else (primary.sim_time if primary else 0.0)
+        ln.frame_id = out.frame_id if out.frame_id is not None else (primary.frame_id if primary else 0)
+        return ln
+
     def publish(self, outputs: Outputs | None, primary: Received | None, borrows: list[Borrowed] = ()) -> int:
         """Write every output into a loaned cell, then commit them all, or none if a borrowed input
-        was overwritten meanwhile (what was computed from it may be torn). Returns the first seq."""
+        was overwritten meanwhile (what was computed from it may be torn). A ring port's further
+        messages (a list) follow, each in turn (a writer holds one loan per channel at a time), from
+        copies taken before that check. Returns the first seq."""
         if outputs is None:
             return 0
         if not isinstance(outputs, Mapping):
             raise StageError(f"stage {self.name!r}: step() returned {type(outputs).__name__}, expected a "
-                             "dict of port -> Out or None")
+                             "dict of port -> Out (a ring port: or a list of Out) or None")
+        batches = {port: self._messages(port, out) for port, out in outputs.items()}
+        later = []  # a ring's second message on: copied now if borrowed inputs may be overwritten meanwhile
+        for port, msgs in batches.items():
+            for checked, meta, out in msgs[1:]:
+                later.append((port, ({k: v.copy() for k, v in checked.items()} if borrows else checked, meta, out)))
         loans: list[tuple[Slot | Ring, Loan]] = []
+        first_seq = 0
         try:
-            for port, out in outputs.items():
-                w = self.writers.get(port)
-                if w is None:
-                    raise StageError(f"stage {self.name!r}: step() wrote port {port!r}, which is not one of its "
-                                     f"mapped write ports {list(self.decl.writes)}")
-                if not isinstance(out, Out):
-                    out = Out(out)
-                checked = w.cells.layout.check_arrays(out.arrays, w.channel)
-                meta = dump_meta(self.out_ports.get(port), out.meta, self._where[port])
-                try:
-                    ln = w.begin_loan(BLOCK_TIMEOUT_S)
-                except RingFullTimeout:
-                    self.stats.publish_timeouts += 1
-                    continue
-                loans.append((w, ln))
-                for name, src in checked.items():
-                    np.copyto(ln.arrays[name], src, casting="no")
-                ln.meta = meta
-                ln.sim_time = out.sim_time if out.sim_time is not None else (primary.sim_time if primary else 0.0)
-                ln.frame_id = out.frame_id if out.frame_id is not None else (primary.frame_id if primary else 0)
+            for port, msgs in batches.items():
+                if msgs:
+                    w = self.writers[port]
+                    ln = self._fill(w, *msgs[0], primary)
+                    if ln is not None:
+                        loans.append((w, ln))
             if borrows and not all(b.still_valid() for b in borrows):
                 self.stats.torn_inputs += 1
                 return 0  # the loans are abandoned below
-            first_seq = 0
             while loans:
                 w, ln = loans.pop(0)
                 seq = w.commit_loan(ln)
                 first_seq = first_seq or seq
+            for port, msg in later:
+                w = self.writers[port]
+                ln = self._fill(w, *msg, primary)
+                if ln is not None:
+                    seq = w.commit_loan(ln)
+                    first_seq = first_seq or seq
         finally:
             for w, ln in loans:
                 w.abandon_loan(ln)

@@ -75,7 +75,9 @@ def received(arrays: Mapping[str, np.ndarray] | None = None, meta: Any = None, s
 # What `step` receives, per read port: a slot's newest message (None before the first), or the
 # list of messages a ring delivered since the last step.
 Inputs = dict[str, Received | list[Received] | None]
-Outputs = dict[str, Out | Mapping[str, np.ndarray]]
+# What it returns, per write port: one message (an Out, or just its arrays); a ring port may take a
+# list of them, published in order (a burst: more than the ring's depth overwrites, or blocks, as one by one).
+Outputs = dict[str, Out | Mapping[str, np.ndarray] | list[Out | Mapping[str, np.ndarray]]]
 
 
 @dataclass(frozen=True)
