@@ -37,7 +37,8 @@ MAX_CATCH_UP = 30  # steps a late tick may integrate to catch up with the wall c
 BEHIND_WARN = 0.01  # a real run whose sim missed more of its ticks than this says so
 COLUMNS = [Column("episodes", "episodes", "d"), Column("success_rate", "SR", ".3f"), Column("spl", "SPL", ".3f"),
            Column("dtg_m", "DTG m", ".2f"), Column("sct", "SCT", ".3f"),
-           Column("sct_turn_aware", "SCT turn-aware", ".3f"), Column("sim_missed_ticks_pct", "sim missed ticks", ".2%")]
+           Column("sct_turn_aware", "SCT turn-aware", ".3f"),
+           Column("sim_missed_ticks_fraction", "sim missed ticks", ".2%")]
 
 
 class SimParams(StageParams):
@@ -159,7 +160,7 @@ class SimStage(Stage):
             warnings.append(f"the simulator fell behind: it missed {behind:.1%} of its 30 Hz ticks, so the agent "
                             "was scored against a slower world than the benchmark's")
         self.ctx.write_results({"agent": self.ctx.params.agent, **aggregate(self.results),
-                                "sim_missed_ticks_pct": behind}, COLUMNS, warnings)
+                                "sim_missed_ticks_fraction": behind}, COLUMNS, warnings)
 
     def _take_command(self, msg: Received | None) -> bool:
         """Adopt the newest command if it is newer than the last applied; True if it was.

@@ -35,7 +35,7 @@ def test_oracle_episode_under_the_supervisor(tmp_path: Path, episode_file: str, 
     assert summary["episodes"] == 1 and summary["success_rate"] == 1.0, summary
     assert summary["spl"] >= 0.95 and summary["sct_turn_aware"] >= 0.9, summary
     if clock == "real":
-        assert summary["sim_missed_ticks_pct"] < 1.0, summary  # the world kept over 99% of its ticks
+        assert summary["sim_missed_ticks_fraction"] < 0.01, summary  # the world kept over 99% of its ticks
     lines = (p.run_dir / "episodes.jsonl").read_text().splitlines()
     assert len(lines) == 1 and json.loads(lines[0])["success"] is True
     assert "SCT turn-aware" in p.output

@@ -47,7 +47,7 @@ def test_rtnav_reaches_its_target_in_real_time(tmp_path: Path, episode_file: str
     summary = json.loads((p.run_dir / "summary.json").read_text())
     # the world kept its 30 Hz beside the whole agent (the bound: under 1% of ticks missed;
     # 0.02-0.16% measured on the machines this ran on)
-    assert summary["success_rate"] == 1.0 and summary["sim_missed_ticks_pct"] < 1.0, summary
+    assert summary["success_rate"] == 1.0 and summary["sim_missed_ticks_fraction"] < 0.01, summary
 
 
 def test_rtnav_with_discrete_actions_in_sync_mode(tmp_path: Path, episode_file: str) -> None:
