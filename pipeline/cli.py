@@ -17,6 +17,7 @@ from pipeline.errors import UserError
 from pipeline.graph import Graph, load_graph
 from pipeline.impl import ImplError, resolve_impl
 from pipeline.profile import format_table
+from pipeline.progress import ProgressLine
 from pipeline.results import format_results
 from pipeline.runfolder import new_run_dir, read_json, resolve_run
 
@@ -78,7 +79,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     graph = load_checked(args.graph, args.clock, args.set, args)
     run_dir = new_run_dir(args.out)
     print(f"run folder: {run_dir}", flush=True)
-    summary = Supervisor(graph, args.graph, run_dir).run(args.duration)
+    progress = None if args.quiet or not sys.stdout.isatty() else ProgressLine(run_dir, sys.stdout)
+    try:
+        summary = Supervisor(graph, args.graph, run_dir, progress).run(args.duration)
+    finally:
+        if progress is not None:
+            progress.close()
     if summary.get("user_error"):
         raise UserError(summary["user_error"])
     print(f"stopped: {summary['stop_reason']} after {summary['duration_s']:.1f} s; "
@@ -164,6 +170,8 @@ def build_parser() -> Parser:
                    help="override a field of the graph, e.g. stages.sim.params.limit=3 (repeatable)")
     r.add_argument("--episodes", help="short for --set stages.S.params.episodes=FILE on each stage S taking it")
     r.add_argument("--limit", type=int, help="short for --set stages.S.params.limit=N on each stage S taking it")
+    r.add_argument("--quiet", action="store_true", help="no progress line (there is none either when stdout is not "
+                                                        "a terminal)")
     r.set_defaults(fn=cmd_run)
     c = sub.add_parser("check", help="validate a graph file and its implementations")
     c.add_argument("graph")

@@ -108,6 +108,7 @@ class StageContext:
     channels: dict[str, str] = field(default_factory=dict)  # port -> channel name
     finished: str | None = None
     results: dict[str, Any] | None = None  # the last `write_results` document
+    progress: dict[str, Any] | None = None  # the last `write_progress` document
     rows: list[tuple[str, dict[str, Any]]] = field(default_factory=list)  # what `write_record` wrote
     loop_stats: Callable[[], dict[str, int]] = field(default=lambda: {"steps": 0, "missed_ticks": 0})
 
@@ -132,10 +133,24 @@ class StageContext:
         doc = {"stage": self.name, "fields": dict(fields),
                "columns": [c.__dict__ for c in columns or []], "warnings": list(warnings or [])}
         self.results = doc
+        self._write_doc("results", doc)
+
+    def write_progress(self, done: int, total: int | None, unit: str = "items",
+                       figures: Mapping[str, str] | None = None) -> None:
+        """How far the run is, for the progress line `python -m pipeline run` shows on a terminal:
+        `done` of `total` `unit`s (e.g. 3 of 30 episodes), with figures to show beside them (label ->
+        text, e.g. {"SR": "0.667"}). Written whole to `RUN/progress/<stage>.json` each call."""
+        doc = {"done": int(done), "total": None if total is None else int(total), "unit": unit,
+               "figures": dict(figures or {})}
+        self.progress = doc
+        self._write_doc("progress", doc)
+
+    def _write_doc(self, folder_name: str, doc: dict[str, Any]) -> None:
+        """`RUN/<folder_name>/<stage>.json`, replaced whole (a reader never sees half of it)."""
         if self.run_dir is None:
             return
-        folder = self.run_dir / "results"
-        folder.mkdir(exist_ok=True)
+        folder = self.run_dir / folder_name
+        folder.mkdir(parents=True, exist_ok=True)
         tmp = folder / f".{self.name}.json.tmp"
         tmp.write_text(json.dumps(doc, indent=1))
         tmp.replace(folder / f"{self.name}.json")

@@ -39,6 +39,7 @@ from pipeline.internal import (
     trace_channel,
 )
 from pipeline.profile import achieved_hz, chrome_trace, stage_profile
+from pipeline.progress import ProgressLine
 from pipeline.results import merge_records, merge_results
 from pipeline.runfolder import run_id_for, write_json
 from shm import Ring, Slot, sweep_stale
@@ -95,7 +96,7 @@ class StageState:
 
 
 class Supervisor:
-    def __init__(self, graph: Graph, graph_file: str, run_dir: Path):
+    def __init__(self, graph: Graph, graph_file: str, run_dir: Path, progress: ProgressLine | None = None):
         # the channels' layouts as created (and handed to every stage process), taken from the ports
         # where the file leaves them out
         self.graph = graph if graph.resolved else resolve_graph(graph, graph_file)[0]
@@ -112,6 +113,7 @@ class Supervisor:
         self.cpu0 = 0.0
         self.wall0 = 0.0
         self.startup_s: float | None = None  # until every stage finished setup (the start barrier)
+        self.progress = progress  # the terminal's progress line, once the stages run
 
     # ---- lifecycle -----------------------------------------------------------------------------
     def run(self, duration: float | None) -> dict[str, Any]:
@@ -217,6 +219,8 @@ class Supervisor:
             self._advance_swap(st, now)
         if self.startup_s is None:
             self._release_start(now)
+        elif self.progress is not None:
+            self.progress.poll(now)
 
     def _release_start(self, now: float) -> None:
         """The start barrier: no stage runs until every stage has finished setup (or ended), so a

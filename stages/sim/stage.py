@@ -116,6 +116,7 @@ class SimStage(Stage):
                                            shading=ShadingConfig(p.shading, p.exposure, p.blur_sigma, p.noise_std))
             self.sims[key].check(e)  # refuse a bad episode now, not halfway through the run
         self._next_episode()
+        ctx.write_progress(0, len(self.episodes), "episodes")  # the terminal's progress line
 
     @staticmethod
     def _key(e: Episode) -> tuple[str, float]:
@@ -159,8 +160,11 @@ class SimStage(Stage):
         if behind is not None and behind > BEHIND_WARN:
             warnings.append(f"the simulator fell behind: it missed {behind:.1%} of its 30 Hz ticks, so the agent "
                             "was scored against a slower world than the benchmark's")
-        self.ctx.write_results({"agent": self.ctx.params.agent, **aggregate(self.results),
+        figures = aggregate(self.results)
+        self.ctx.write_results({"agent": self.ctx.params.agent, **figures,
                                 "sim_missed_ticks_fraction": behind}, COLUMNS, warnings)
+        self.ctx.write_progress(len(self.results), len(self.episodes), "episodes",
+                                {"SR": f"{figures['success_rate']:.3f}"})
 
     def _take_command(self, msg: Received | None) -> bool:
         """Adopt the newest command if it is newer than the last applied; True if it was.

@@ -1,4 +1,4 @@
-"""Burst: a stage writing several messages in one step."""
+"""Burst and Countdown: a stage writing several messages in one step, and one reporting its progress."""
 
 from __future__ import annotations
 
@@ -29,3 +29,25 @@ class Burst(Stage):
             self.count += 1
             burst.append(Out({"i": np.array([self.count])}, {"i": self.count}))
         return {"out": burst}
+
+
+class CountdownParams(StageParams):
+    steps: int = Field(default=5, ge=1)
+
+
+class Countdown(Stage):
+    """Counts its steps as progress (`steps` of them, "beats") and ends the run after the last."""
+
+    Params = CountdownParams
+
+    def setup(self, ctx: StageContext) -> None:
+        self.count = 0
+        ctx.write_progress(0, ctx.params.steps, "beats")
+
+    def step(self, inputs: Inputs) -> Outputs | None:
+        self.count += 1
+        steps = self.ctx.params.steps
+        self.ctx.write_progress(self.count, steps, "beats", {"left": str(steps - self.count)})
+        if self.count >= steps:
+            self.ctx.finish(f"counted to {self.count}")
+        return None
