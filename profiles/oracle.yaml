@@ -3,28 +3,14 @@
 # 160x120 RGB-D at 10 Hz; the world itself steps at 30 Hz.
 #   python -m pipeline run profiles/oracle.yaml --episodes data/objectnav/val_mini/val_mini.json.gz --limit 3
 clock: real
-channels:
-  cmd:
-    kind: slot
-    meta_max: 256
-    arrays:
-      cmd: {dtype: float64, shape: [3]}
-  state:
-    kind: slot
-    meta_max: 512
-    arrays:
-      pose: {dtype: float64, shape: [4]}
-  obs:
-    kind: slot
-    meta_max: 1024
-    arrays:
-      rgb: {dtype: uint8, shape: [120, 160, 3]}
-      depth: {dtype: float32, shape: [120, 160]}
-      pose: {dtype: float64, shape: [4]}
+channels:  # arrays from the writers' ports (the camera's H and W: the sim's width and height)
+  cmd: {kind: slot, meta_max: 256}
+  state: {kind: slot, meta_max: 512}
+  obs: {kind: slot, meta_max: 1024}
   oracle_path:
     kind: slot
     meta_max: 256
-    arrays:
+    arrays:  # P = 256 points at most
       path: {dtype: float64, shape: [256, 2]}
 stages:
   sim:

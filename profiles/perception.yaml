@@ -5,32 +5,21 @@
 # perception is measured, not yet used.
 #   python -m pipeline run profiles/perception.yaml --episodes data/objectnav/val_mini/val_mini.json.gz --limit 1
 extends: oracle.yaml
-channels:
-  obs:
-    meta_max: 1024
-    arrays:
-      rgb: {dtype: uint8, shape: [240, 320, 3]}
-      depth: {dtype: float32, shape: [240, 320]}
+channels:  # arrays from the writers' ports; the sizes no param sets are set here
   detections:
     kind: slot
     meta_max: 2048
-    arrays:
-      boxes: {dtype: float32, shape: [16, 4]}
+    arrays:  # K = 16 detections a message (boxes, masks: the detector's port; H, W: the camera's)
       scores: {dtype: float32, shape: [16]}
-      masks: {dtype: bool, shape: [16, 240, 320]}
-      depth: {dtype: float32, shape: [240, 320]}
-      pose: {dtype: float64, shape: [4]}
   map:
     kind: slot
     meta_max: 256
-    arrays:
+    arrays:  # S = 1000 cells a side (explored, navigable: the same)
       obstacles: {dtype: bool, shape: [1000, 1000]}
-      explored: {dtype: bool, shape: [1000, 1000]}
-      navigable: {dtype: bool, shape: [1000, 1000]}
   frontiers:
     kind: slot
     meta_max: 1024
-    arrays:
+    arrays:  # F = 32 frontiers at most
       waypoints: {dtype: float64, shape: [32, 2]}
   objects:
     kind: slot

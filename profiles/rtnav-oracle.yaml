@@ -3,11 +3,6 @@
 # a latency model): both STAND-INS, for experiments that emulate a large VLM on a GPU.
 #   python -m pipeline run profiles/rtnav-oracle.yaml --episodes data/objectnav/val_mini/val_mini.json.gz
 extends: rtnav.yaml
-channels:
-  obs:
-    arrays:
-      instance: {dtype: int32, shape: [240, 320]}
-      category: {dtype: int32, shape: [240, 320]}
 stages:
   detector:
     params: {backend: semantic}

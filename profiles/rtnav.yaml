@@ -12,7 +12,7 @@ channels:
   oracle_path: null
   goal: {kind: slot, meta_max: 512}
   nav_status: {kind: slot, meta_max: 2048}  # with the newest 50 bumps, for the path stage
-  path: {kind: slot, meta_max: 512, arrays: {points: {dtype: float64, shape: [256, 2]}}}
+  path: {kind: slot, meta_max: 512, arrays: {points: {dtype: float64, shape: [256, 2]}}}  # P = 256 points at most
   vlm_requests: {kind: ring, depth: 32, meta_max: 4096}
   vlm_answers: {kind: ring, depth: 32, meta_max: 2048}
   truth: {kind: slot, meta_max: 2048}  # privileged: only the `oracle` VLM stand-in reads it

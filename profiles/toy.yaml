@@ -6,19 +6,10 @@ channels:
     kind: slot
     cells: 3
     meta_max: 256
-    arrays:
+    arrays:  # the source writes whatever its channel holds
       rgb: {dtype: uint8, shape: [240, 320, 3]}
-  relayed:
-    kind: slot
-    meta_max: 256
-    arrays:
-      rgb: {dtype: uint8, shape: [240, 320, 3]}
-  detections:
-    kind: ring
-    depth: 16
-    meta_max: 256
-    arrays:
-      rgb: {dtype: uint8, shape: [240, 320, 3]}
+  relayed: {kind: slot, meta_max: 256}  # the pass-throughs carry the arrays of what they read
+  detections: {kind: ring, depth: 16, meta_max: 256}
 stages:
   camera:
     impl: stages.toy:FrameSource
