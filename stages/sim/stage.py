@@ -37,7 +37,8 @@ MAX_CATCH_UP = 30  # steps a late tick may integrate to catch up with the wall c
 BEHIND_WARN = 0.01  # a real run whose sim missed more of its ticks than this says so
 COLUMNS = [Column("episodes", "episodes", "d"), Column("success_rate", "SR", ".3f"), Column("spl", "SPL", ".3f"),
            Column("dtg_m", "DTG m", ".2f"), Column("sct", "SCT", ".3f"),
-           Column("sct_turn_aware", "SCT turn-aware", ".3f"), Column("sim_missed_ticks_pct", "sim missed ticks", ".2%")]
+           Column("sct_turn_aware", "SCT turn-aware", ".3f"),
+           Column("sim_missed_ticks_fraction", "sim missed ticks", ".2%")]
 
 
 class SimParams(StageParams):
@@ -115,6 +116,7 @@ class SimStage(Stage):
                                            shading=ShadingConfig(p.shading, p.exposure, p.blur_sigma, p.noise_std))
             self.sims[key].check(e)  # refuse a bad episode now, not halfway through the run
         self._next_episode()
+        ctx.write_progress(0, len(self.episodes), "episodes")  # the terminal's progress line
 
     @staticmethod
     def _key(e: Episode) -> tuple[str, float]:
@@ -158,8 +160,11 @@ class SimStage(Stage):
         if behind is not None and behind > BEHIND_WARN:
             warnings.append(f"the simulator fell behind: it missed {behind:.1%} of its 30 Hz ticks, so the agent "
                             "was scored against a slower world than the benchmark's")
-        self.ctx.write_results({"agent": self.ctx.params.agent, **aggregate(self.results),
-                                "sim_missed_ticks_pct": behind}, COLUMNS, warnings)
+        figures = aggregate(self.results)
+        self.ctx.write_results({"agent": self.ctx.params.agent, **figures,
+                                "sim_missed_ticks_fraction": behind}, COLUMNS, warnings)
+        self.ctx.write_progress(len(self.results), len(self.episodes), "episodes",
+                                {"SR": f"{figures['success_rate']:.3f}"})
 
     def _take_command(self, msg: Received | None) -> bool:
         """Adopt the newest command if it is newer than the last applied; True if it was.
