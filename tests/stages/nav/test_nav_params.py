@@ -40,10 +40,10 @@ CASES = [
     ("unknown name", [f"{P}.name=bogus"], f"{P}: Input tag 'bogus' found using 'name' does not match any of the "
                                           "expected tags: 'velocity', 'discrete'"),
     ("bare unknown name", [f"{P}=bogus"], f"{P}: Input tag 'bogus'"),
-    ("bad value", [f"{P}.name=velocity", f"{P}.lookahead_min=0"], f"{P}.velocity.lookahead_min: Input should be "
+    ("bad value", [f"{P}.name=velocity", f"{P}.lookahead_min=0"], f"{P}.lookahead_min: Input should be "
                                                                   "greater than 0"),
-    ("the other's field", [f"{P}.name=discrete", f"{P}.recover_s=1"], f"{P}.discrete.recover_s: unknown parameter"),
-    ("a nested one", [f"{P}.escape.offsets_deg=[]"], f"{P}.velocity.escape.offsets_deg: Tuple should have at least 1"),
+    ("the other's field", [f"{P}.name=discrete", f"{P}.recover_s=1"], f"{P}.recover_s: unknown parameter of DiscreteConfig"),
+    ("a nested one", [f"{P}.escape.offsets_deg=[]"], f"{P}.escape.offsets_deg: Tuple should have at least 1"),
     ("not a name", [f"{P}=3"], f"{P}: Input should be a valid dictionary or object"),
 ]
 
