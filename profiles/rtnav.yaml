@@ -5,8 +5,8 @@
 # by fast marching when needed (checked on every state), and nav follows its newest path on every state (30 Hz).
 #   python -m pipeline run profiles/rtnav.yaml --episodes data/objectnav/val_mini/val_mini.json.gz --limit 3
 # Variants without a copied file, e.g. the ceiling of the agent's own logic:
-#   --set stages.vlm.params.backend=oracle --set stages.detector.params.backend=semantic (needs the masks:
-#   see profiles/rtnav-oracle.yaml)
+#   --set stages.vlm.params.backend=oracle --set stages.detector.params.backend=semantic (the obs channel
+#   then carries the masks the semantic stand-in reads: see profiles/rtnav-oracle.yaml)
 extends: perception.yaml
 channels:
   oracle_path: null
@@ -44,10 +44,10 @@ stages:
     writes: [goal, vlm_requests, queries]
     # The synonyms step is off with Gemma 3 270M: measured on the six categories, it proposes
     # "mattress" for bed, then confirms "remote" as a tv (p_yes 0.59) and answers toilet with a list
-    # that never closes (README: the agent). On with the oracle stand-in (rtnav-oracle.yaml).
+    # that never closes (docs/agent.md). On with the oracle stand-in (rtnav-oracle.yaml).
     # Gemma 3 270M (a base model, few-shot) separates true from false candidates by ~0.1 of p_yes
     # (probe: true 0.60-0.71, false 0.47-0.59): the paper's 0.90 would accept nothing. Calibrated on
-    # 12 `val` episodes (README: calibrating the acceptance threshold): 33 verifications of 8
+    # 12 `val` episodes (docs/agent.md: calibrating the acceptance threshold): 33 verifications of 8
     # objects, all true, the lowest best-p_yes of a true object 0.63; no false candidate came up, so
     # 0.62 (the probe's) stays, just under it.
     params: {policy: {accept_p_yes: 0.62, reject_p_yes: 0.56}, synonyms: false}

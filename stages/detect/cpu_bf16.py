@@ -1,7 +1,7 @@
 """What this CPU can do in bfloat16, for choosing a CenterNet runner.
 
 Three kinds of 2-vCPU machine have run this project, and bf16 means something different on each:
-- AMX or AVX512-BF16 (native bf16): oneDNN's bf16 convolutions are the fastest runner (README);
+- AMX or AVX512-BF16 (native bf16): oneDNN's bf16 convolutions are the fastest runner (docs/perception.md);
 - AVX-512 without native bf16: they run, emulated, slower than float32 at the same size;
 - AVX2 only: oneDNN refuses them ("bf16 path needs the cpu support avx_ne_convert or avx512bw,
   avx512vl and avx512dq").
