@@ -1,0 +1,95 @@
+"""Keep a figure's evidence under `docs/results/NAME/`: the command is run here, and what it wrote
+is committed beside the document that quotes it, with where it came from.
+
+    python -m tools.keep_results NAME -- python -m bench.transport --seconds 3
+    python -m tools.keep_results NAME -- python -m pipeline run profiles/rtnav.yaml --episodes F --out runs/x
+
+Kept: `output.txt` (what the command printed, progress lines aside), and for a `pipeline run` its
+run folder's small files (`summary.json`, `episodes.jsonl`, `profile.json`, `graph.yaml`, and
+`decisions.jsonl` when under 2 MB); `provenance.json` says the commit (and whether the tree had
+uncommitted changes), the machine, the command, the date and how long it took.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RUN_FILES = ("summary.json", "episodes.jsonl", "profile.json", "graph.yaml")
+LARGER = ("decisions.jsonl",)
+MAX_LARGER = 2 << 20
+
+
+def _git(root: Path, *args: str) -> str:
+    return subprocess.run(["git", *args], capture_output=True, text=True, cwd=root).stdout.strip()
+
+
+def machine() -> str:
+    model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                  if line.startswith("model name")), platform.processor() or "unknown CPU")
+    mem_gib = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+    return f"{os.cpu_count()} vCPU {model}, {mem_gib:.0f} GiB, no GPU"
+
+
+def run_dir_of(command: list[str]) -> Path | None:
+    """The run folder of a `pipeline run` command (its --out)."""
+    if "--out" in command:
+        return Path(command[command.index("--out") + 1])
+    return None
+
+
+def keep(name: str, command: list[str], root: Path = ROOT) -> Path:
+    """Run `command` (`python` means this interpreter) in `root` and keep its evidence."""
+    shown = " ".join(command)
+    if command and command[0] == "python":
+        command = [sys.executable, *command[1:]]
+    out = root / "docs" / "results" / name
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    t0 = time.monotonic()
+    proc = subprocess.run(command, capture_output=True, text=True, cwd=root)
+    seconds = time.monotonic() - t0
+    (out / "output.txt").write_text(proc.stdout + (f"\n[stderr]\n{proc.stderr[-4000:]}" if proc.returncode else ""))
+    run_dir = run_dir_of(command)
+    kept = ["output.txt"]
+    if run_dir is not None:
+        for f in RUN_FILES + LARGER:
+            src = root / run_dir / f
+            if src.is_file() and (f in RUN_FILES or src.stat().st_size <= MAX_LARGER):
+                shutil.copy2(src, out / f)
+                kept.append(f)
+    provenance = {"command": shown, "commit": _git(root, "rev-parse", "HEAD"),
+                  "uncommitted_changes": bool(_git(root, "status", "--porcelain", "--untracked-files=no")),
+                  "machine": machine(), "date": datetime.now(UTC).isoformat(timespec="seconds"),
+                  "wall_s": round(seconds, 1), "exit_code": proc.returncode, "files": kept}
+    (out / "provenance.json").write_text(json.dumps(provenance, indent=2) + "\n")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if "--" not in argv:
+        print("usage: python -m tools.keep_results NAME -- COMMAND ...", file=sys.stderr)
+        return 2
+    split = argv.index("--")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("name")
+    args = ap.parse_args(argv[:split])
+    out = keep(args.name, argv[split + 1:])
+    code = json.loads((out / "provenance.json").read_text())["exit_code"]
+    print(f"{out.relative_to(ROOT)}: exit {code}")
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
