@@ -42,7 +42,8 @@ CASES = [
     ("bare unknown name", [f"{P}=bogus"], f"{P}: Input tag 'bogus'"),
     ("bad value", [f"{P}.name=velocity", f"{P}.lookahead_min=0"], f"{P}.lookahead_min: Input should be "
                                                                   "greater than 0"),
-    ("the other's field", [f"{P}.name=discrete", f"{P}.recover_s=1"], f"{P}.recover_s: unknown parameter of DiscreteConfig"),
+    ("the other's field", [f"{P}.name=discrete", f"{P}.recover_s=1"],
+     f"{P}.recover_s: unknown parameter of DiscreteConfig"),
     ("a nested one", [f"{P}.escape.offsets_deg=[]"], f"{P}.escape.offsets_deg: Tuple should have at least 1"),
     ("not a name", [f"{P}=3"], f"{P}: Input should be a valid dictionary or object"),
 ]
