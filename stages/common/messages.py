@@ -190,6 +190,16 @@ class QueriesMeta(EpisodeTag):
     labels: list[str] = []
 
 
+class FrameMeta(Meta):
+    """A camera source's frame (stages.camera): RGB only, no depth, no pose, no episode."""
+
+    index: int = Field(ge=0)  # frames the source delivered before this one (a gap: frames never published)
+    stamp_s: float  # the source's time of the frame: a file's position in it, s; a live source's CLOCK_MONOTONIC
+    loop: int = Field(default=0, ge=0)  # a looping file: times it started again before this frame
+    dropped: int = Field(ge=0)  # frames read but never published, so far
+    source: str = Field(max_length=120)  # what the source is: "file x.mp4", "device 0", "stream rtsp://..."
+
+
 class TruthMeta(EpisodeTag):
     """Privileged: where the episode's goal objects really are (for the `oracle` VLM stand-in only)."""
 
@@ -221,4 +231,5 @@ PATH = Port(arrays={"points": Array("float64", ("P", 2))}, meta=PathMeta)
 VLM_REQUESTS = Port(meta=VlmRequestMeta, kind="ring")
 VLM_ANSWERS = Port(meta=VlmAnswerMeta, kind="ring")
 TRUTH = Port(meta=TruthMeta)
+FRAMES = Port(arrays={"rgb": Array("uint8", ("H", "W", 3))}, meta=FrameMeta)  # a camera source's RGB
 QUERIES = Port(meta=QueriesMeta)
