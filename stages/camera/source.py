@@ -29,8 +29,8 @@ from pipeline.errors import UserError
 SourceSpec = int | str
 Kind = Literal["device", "file", "stream"]
 STREAM_SCHEMES = ("rtsp", "rtsps", "http", "https")
-RETRY_S = 0.05  # a live source that failed a read is tried again after this
-DESCRIPTION_MAX = 120  # characters of a source's description (it travels in every frame's meta)
+RETRY_S = 0.05  # a live source whose read failed is opened again after this
+DESCRIPTION_MAX = 120  # characters of a description: it travels in every frame (FrameMeta.source, max_length)
 
 
 class SourceError(UserError):
