@@ -1,13 +1,19 @@
 """Reading answers: p_yes from a first-token distribution, a choice from per-candidate scores, an
 alias list from generated text. Pure functions; a distribution that does not answer the question
-raises `VlmFailure("malformed")`, so a malformed answer is never read as yes."""
+raises `VlmFailure("malformed")`, so a malformed answer is never read as yes.
+
+The yes/no rule (`p_yes_from_top`, the one both model backends use): the first token answers only
+when yes and no together hold more than half of its probability and the most probable token is a
+yes or a no; then p_yes = P(yes) / (P(yes) + P(no)). Anything else (a refusal, "It", an empty list
+of alternatives) is malformed.
+"""
 
 from __future__ import annotations
 
 import ast
 import math
 import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -15,6 +21,7 @@ from stages.vlm.errors import VlmFailure
 
 YES_WORDS = ("yes",)
 NO_WORDS = ("no",)
+MAJORITY = 0.5  # yes + no must hold more than this of the first token's probability: fixed, not a knob
 
 
 def answer_word(token: str) -> str:
@@ -25,38 +32,58 @@ def answer_word(token: str) -> str:
 
 def yes_no_mass(top: Iterable[tuple[str, float]]) -> tuple[float, float]:
     """(P(yes), P(no)) summed over every variant of each word in `top` (token, logprob) pairs."""
+    return _masses(_probabilities(top))
+
+
+def _masses(pairs: list[tuple[str, float]]) -> tuple[float, float]:
     yes = no = 0.0
-    for token, logprob in top:
-        if logprob is None or not math.isfinite(logprob):
-            continue
-        word = answer_word(str(token))
+    for token, p in pairs:
+        word = answer_word(token)
         if word in YES_WORDS:
-            yes += math.exp(logprob)
+            yes += p
         elif word in NO_WORDS:
-            no += math.exp(logprob)
+            no += p
     return yes, no
 
 
-def p_yes_from_top(top: Iterable[tuple[str, float]], min_mass: float) -> float:
-    """P(yes) / (P(yes) + P(no)) from first-token (token, logprob) pairs; malformed if the two words
-    together carry less than `min_mass` of the probability (the model answered something else)."""
-    yes, no = yes_no_mass(top)
-    return _ratio(yes, no, min_mass)
-
-
-def p_yes_from_logits(logits: np.ndarray, yes_ids: Sequence[int], no_ids: Sequence[int], min_mass: float) -> float:
-    """The same from a full next-token logit vector and the token ids of each word's variants."""
-    z = np.asarray(logits, np.float64)
-    z = z - z.max()
-    p = np.exp(z)
-    p /= p.sum()
-    return _ratio(float(p[list(yes_ids)].sum()), float(p[list(no_ids)].sum()), min_mass)
-
-
-def _ratio(yes: float, no: float, min_mass: float) -> float:
-    if not yes + no > 0.0 or yes + no < min_mass:
-        raise VlmFailure("malformed", f"first token is neither yes nor no (P(yes)={yes:.3g}, P(no)={no:.3g})")
+def p_yes_from_top(top: Iterable[tuple[str, float]]) -> float:
+    """P(yes) / (P(yes) + P(no)) from the first token's (token, logprob) alternatives, by the module's
+    rule: malformed unless yes and no hold the majority and the most probable token is one of them."""
+    pairs = _probabilities(top)
+    if not pairs:
+        raise VlmFailure("malformed", "no first-token alternatives to read yes or no from")
+    yes, no = _masses(pairs)
+    answers = [p for t, p in pairs if answer_word(t) in (*YES_WORDS, *NO_WORDS)]
+    others = [(t, p) for t, p in pairs if answer_word(t) not in (*YES_WORDS, *NO_WORDS)]
+    best, best_p = max(others, key=lambda tp: tp[1], default=("", 0.0))
+    if not max(answers, default=0.0) > best_p:  # a tie is not an answer either
+        raise VlmFailure("malformed", f"the first token is {best!r} (p {best_p:.3g}), neither yes nor no "
+                                      f"(P(yes)={yes:.3g}, P(no)={no:.3g})")
+    if not yes + no > MAJORITY:
+        raise VlmFailure("malformed", f"yes and no hold {yes + no:.3g} of the first token's probability, not the "
+                                      f"majority (P(yes)={yes:.3g}, P(no)={no:.3g})")
     return yes / (yes + no)
+
+
+def top_from_logits(logits: np.ndarray, yes_ids: Sequence[int], no_ids: Sequence[int],
+                    text: Callable[[int], str]) -> list[tuple[str, float]]:
+    """A full next-token logit vector as the (token, logprob) alternatives `p_yes_from_top` reads:
+    every yes and no variant's id, and the most probable token (all the rule needs). `text` names an id."""
+    z = np.asarray(logits, np.float64)
+    logp = z - z.max()
+    logp -= math.log(float(np.exp(logp).sum()))
+    ids = list(dict.fromkeys([*yes_ids, *no_ids, int(np.argmax(logp))]))
+    return [(text(i), float(logp[i])) for i in ids]
+
+
+def _probabilities(top: Iterable[tuple[str, float]]) -> list[tuple[str, float]]:
+    """(token, probability) of the pairs whose logprob is a finite number."""
+    out = []
+    for token, logprob in top:
+        if logprob is None or not math.isfinite(logprob):
+            continue
+        out.append((str(token), math.exp(logprob)))
+    return out
 
 
 def choice_from_scores(scores: Sequence[float]) -> tuple[int, list[float]]:

@@ -73,7 +73,6 @@ class BackendConfig(BaseModel):
 class ModelConfig(BackendConfig):
     """What every backend that asks a language model shares (`ModelBackend`)."""
 
-    min_yes_no_mass: float = Field(default=0.01, ge=0, le=1)  # below: malformed
     synonym_max_tokens: int = Field(default=32, ge=4)  # the alias list's generation
     synonym_keep: float = Field(default=0.5, ge=0, le=1)  # a checked synonym is kept above this p_yes
     prompt_style: Literal["instruct", "fewshot"] = "instruct"  # prompts.STYLES: instructions, or few-shot

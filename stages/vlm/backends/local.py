@@ -3,7 +3,8 @@ process through `llama_cpp`. Text only.
 
 A yes/no question is one `eval()` of a few-shot completion prompt (the packaged model is the
 base model, which follows answered examples, not instructions: prompts.py) and the last token's
-logits: p_yes = P(yes) / (P(yes) + P(no)), each word's probability summed over its single-token
+logits, read by scoring.py's rule (yes and no must hold the majority and the top token be one of
+them): p_yes = P(yes) / (P(yes) + P(no)), each word's probability summed over its single-token
 variants (yes, Yes, YES, with and without the leading space). `create_completion(logprobs=...)`
 would need `logits_all` and cost ~5x more (measured here when this backend was written). The few-shot examples are kept
 in the KV cache, so a question costs only its own words. The alias list is a greedy generation
@@ -20,7 +21,7 @@ from pydantic import Field
 
 from stages.vlm.backends.base import Job, ModelBackend, ModelConfig
 from stages.vlm.errors import VlmFailure
-from stages.vlm.scoring import p_yes_from_logits
+from stages.vlm.scoring import p_yes_from_top, top_from_logits
 
 YES_VARIANTS = ("yes", "Yes", "YES", " yes", " Yes", " YES")
 NO_VARIANTS = ("no", "No", "NO", " no", " No", " NO")
@@ -132,7 +133,11 @@ class LocalBackend(ModelBackend):
         return np.ctypeslib.as_array(ptr, shape=(self.n_vocab,)).astype(np.float32)
 
     def p_yes(self, prompt: str, job: Job) -> float:
-        return p_yes_from_logits(self._eval_prompt(prompt, job), self.yes_ids, self.no_ids, self.cfg.min_yes_no_mass)
+        logits = self._eval_prompt(prompt, job)
+        return p_yes_from_top(top_from_logits(logits, self.yes_ids, self.no_ids, self._text))
+
+    def _text(self, token: int) -> str:
+        return self.llm.detokenize([token]).decode("utf-8", errors="replace")
 
     def generate(self, prompt: str, job: Job, max_tokens: int) -> str:
         logits = self._eval_prompt(prompt, job)

@@ -5,8 +5,10 @@ the smaller of `timeout_s` and the time left to the request's deadline, and a ca
 could not connect or met a 5xx/429 is retried at most `retries` times while time is left.
 
 Errors: a 4xx (bad request, context overflow, unknown model, auth) or a content-filter stop is
-`refused`; no connection `unavailable`; the client's timeout `timeout`; an answer without the
-logprobs or with neither yes nor no among them `malformed`; anything else `backend`.
+`refused` (the server declined to answer: asking again gets the same); no connection, a dropped
+one, 429 or 502-504 `unavailable`; the client's timeout `timeout`; a reply without the first
+token's top logprobs, or whose first token does not answer by scoring.py's rule, `malformed`;
+any other 5xx, and anything else, `backend`.
 """
 
 from __future__ import annotations
@@ -67,7 +69,7 @@ class OpenAIBackend(ModelBackend):
     # ---- the two primitives ------------------------------------------------------------------------
     def p_yes(self, prompt: str, job: Job) -> float:
         resp = self._call(prompt, job, max_tokens=1, logprobs=True)
-        return p_yes_from_top(first_token_top(resp), self.cfg.min_yes_no_mass)
+        return p_yes_from_top(first_token_top(resp))
 
     def generate(self, prompt: str, job: Job, max_tokens: int) -> str:
         resp = self._call(prompt, job, max_tokens=max_tokens, logprobs=False)
@@ -95,7 +97,7 @@ class OpenAIBackend(ModelBackend):
             except self.openai.APIStatusError as exc:
                 code = exc.status_code
                 if code == 429 or code >= 500:
-                    kind = "unavailable" if code in (502, 503, 504) else "backend"
+                    kind = "unavailable" if code in (429, 502, 503, 504) else "backend"
                     last = VlmFailure(kind, f"server answered {code}: {_brief(exc)}")
                 else:
                     raise VlmFailure("refused", f"server refused the request ({code}): {_brief(exc)}") from None
@@ -132,12 +134,14 @@ def first_token_top(resp: Any) -> list[tuple[str, float]]:
         raise VlmFailure("malformed", "the reply has no logprobs")
     content = getattr(lp, "content", None)
     if content:  # chat
-        return [(t.token, t.logprob) for t in (content[0].top_logprobs or [])] or [(content[0].token,
-                                                                                    content[0].logprob)]
-    top = getattr(lp, "top_logprobs", None)
-    if top:  # completions
-        return top_pairs(top[0] or {})
-    raise VlmFailure("malformed", "the reply's logprobs hold no first token")
+        top = [(t.token, t.logprob) for t in (content[0].top_logprobs or [])]
+    elif getattr(lp, "top_logprobs", None):  # completions
+        top = top_pairs(lp.top_logprobs[0] or {})
+    else:
+        raise VlmFailure("malformed", "the reply's logprobs hold no first token")
+    if not top:  # the sampled token alone says nothing of how likely the other answer was
+        raise VlmFailure("malformed", "the reply's first token has no top_logprobs")
+    return top
 
 
 def reply_text(resp: Any) -> str:

@@ -24,16 +24,19 @@ def chat_reply(top: list[tuple[str, float]]) -> NS:
 
 def test_chat_and_completions_replies() -> None:
     top = first_token_top(chat_reply([("Yes", 0.5), (" no", 0.25), ("Answer", 0.25)]))
-    assert p_yes_from_top(top, 0.01) == pytest.approx(2 / 3)
+    assert p_yes_from_top(top) == pytest.approx(2 / 3)
     compl = NS(choices=[NS(logprobs=NS(content=None, top_logprobs=[{" No": math.log(0.6), " Yes": math.log(0.2)}]),
                            text=" No")])
-    assert p_yes_from_top(first_token_top(compl), 0.01) == pytest.approx(0.25)
+    assert p_yes_from_top(first_token_top(compl)) == pytest.approx(0.25)
 
 
 @pytest.mark.parametrize("reply", [
     NS(choices=[]),  # no choices
     NS(choices=[NS(logprobs=None)]),  # logprobs not returned (a server that ignores the option)
     NS(choices=[NS(logprobs=NS(content=[], top_logprobs=[]))]),  # empty
+    # a first token with an empty top_logprobs: the sampled " Yes" alone is no answer (it was read as 1.00)
+    NS(choices=[NS(logprobs=NS(content=[NS(token=" Yes", logprob=math.log(0.4), top_logprobs=[])]))]),
+    NS(choices=[NS(logprobs=NS(content=None, top_logprobs=[{}]))]),  # completions, an empty first position
 ])
 def test_replies_without_a_first_token_are_malformed(reply) -> None:
     with pytest.raises(VlmFailure) as e:
@@ -43,8 +46,9 @@ def test_replies_without_a_first_token_are_malformed(reply) -> None:
 
 def test_an_answer_that_is_neither_yes_nor_no_is_malformed() -> None:
     top = first_token_top(chat_reply([("Answer", 0.6), ("The", 0.3)]))
-    with pytest.raises(VlmFailure, match="neither yes nor no"):
-        p_yes_from_top(top, 0.01)
+    with pytest.raises(VlmFailure, match="neither yes nor no") as e:
+        p_yes_from_top(top)
+    assert e.value.kind == "malformed"
 
 
 def test_empty_generated_text_is_malformed() -> None:

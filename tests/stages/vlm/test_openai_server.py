@@ -14,7 +14,7 @@ from stages.vlm.backends.openai_api import OpenAIBackend, OpenAIConfig
 from stages.vlm.queue import Pending
 from stages.vlm.service import VlmService
 from stages.vlm.stage import VlmStage
-from tests.stages.vlm.helpers import MODEL_ALIAS, Server, req, start_server
+from tests.stages.vlm.helpers import MODEL_ALIAS, Server, req, serve, start_server
 
 pytestmark = pytest.mark.slow
 
@@ -24,21 +24,6 @@ BASE_MODEL = {"endpoint": "completions", "prompt_style": "fewshot", "model": MOD
 
 def config(server: Server, **kw) -> OpenAIConfig:
     return OpenAIConfig(base_url=server.base_url, **{**BASE_MODEL, "timeout_s": 60, **kw})
-
-
-def serve(svc: VlmService, kind: str, candidates: list[str], target: str = "bed", deadline_s: float = 120,
-          text: str = "", id: int = 1) -> VlmAnswerMeta:
-    """One request through the service on the real clock, until its answer is out."""
-    meta = req(id, kind, deadline_s=deadline_s, points=[(0.0, 0.0)] * len(candidates)).meta
-    meta = meta.model_copy(update={"candidates": candidates, "target": target, "text": text})
-    svc.tick(time.monotonic_ns(), [Pending(meta, time.monotonic_ns())])
-    end = time.monotonic() + deadline_s + 30
-    while time.monotonic() < end:
-        svc.tick(time.monotonic_ns())
-        if (a := svc.pop_answer(time.monotonic_ns())) is not None:
-            return a
-        time.sleep(0.02)
-    raise AssertionError("no answer at all, not even an error")
 
 
 def test_normal_answers(llama_server: Server) -> None:
@@ -56,7 +41,7 @@ def test_normal_answers(llama_server: Server) -> None:
 
 def test_a_malformed_answer_is_an_error_never_a_yes(llama_server: Server) -> None:
     # through the chat endpoint this base model starts its turn with "Question": neither yes nor no
-    svc = VlmService(OpenAIBackend(config(llama_server, endpoint="chat", min_yes_no_mass=0.05)))
+    svc = VlmService(OpenAIBackend(config(llama_server, endpoint="chat")))
     a = serve(svc, "verify", ["a bed (detector score 0.82), 2.1 m ahead"])
     assert (a.error, a.p_yes, a.choice) == ("malformed", None, None)
     assert svc.stats.errors["malformed"] == 1
@@ -110,3 +95,26 @@ def test_the_server_goes_away_mid_run_and_comes_back(gguf: Path, tmp_path: Path)
         server.stop()
         s.teardown()
     assert s.ctx.results["fields"]["vlm_errors"] == {"unavailable": 2}
+
+
+def test_the_server_killed_while_a_request_is_in_flight(gguf: Path, tmp_path: Path) -> None:
+    server = start_server(gguf, tmp_path / "server.log")
+    svc = VlmService(OpenAIBackend(OpenAIConfig(base_url=server.base_url, **BASE_MODEL)))  # shipped timeout, retries
+    filler = " ".join(f"room{i} has a lamp." for i in range(60))  # seconds of prompt eval: still in flight at 1 s
+    meta = req(1, "verify", deadline_s=30).meta.model_copy(update={"candidates": ["a bed (score 0.8)"],
+                                                                   "text": filler})
+    svc.tick(time.monotonic_ns(), [Pending(meta, time.monotonic_ns())])
+    try:
+        time.sleep(1.0)
+        assert svc.flights and svc.pop_answer(time.monotonic_ns()) is None  # in flight, no answer yet
+        server.stop()  # killed mid-request
+        t = time.monotonic()
+        while (a := svc.pop_answer(time.monotonic_ns())) is None and time.monotonic() - t < 10:
+            svc.tick(time.monotonic_ns())
+            time.sleep(0.02)
+        assert a is not None and (a.error, a.p_yes) == ("unavailable", None)
+        assert time.monotonic() - t < 4  # the dropped connection, not the 5 s timeout
+        assert serve(svc, "verify", ["a bed"], id=2, deadline_s=10).error == "unavailable"  # it goes on
+    finally:
+        server.stop()
+        svc.close()
