@@ -15,7 +15,8 @@ decide. The phases of an episode (`state.Phase`; each has its own state, made on
 - verify (beside every phase): each candidate of the target's labels goes to the VLM once it is
   confirmed; accepted above the backend's threshold, rejected (confidently, p_yes <= 0.5) three
   times means blacklisted; a target accepted from 3 m or more is provisional until verified again
-  within 3 m;
+  within 3 m; an error answer is asked again 2 s later, and after 3 of them the object is left
+  undecided (never asked again in the episode, neither accepted nor blacklisted);
 - approach: the accepted target's goal point; stop within `stop_radius_m` of it, or when stalled
   near it; no path to it, or no progress towards it (< 0.15 m in 20 s, farther than the stall
   radius), gives it up and explores on (it gets one more approach once nothing is left to explore);
@@ -69,6 +70,7 @@ class PolicyConfig(BaseModel):
     provisional_m: float = Field(default=3.0, ge=0)  # accepted from this far or more: verify again within it
     reask_closer_m: float = Field(default=1.0, ge=0)  # the same evidence is asked about again only this much closer
     verify_retry_s: float = Field(default=2.0, ge=0)  # an unanswered verification is asked again after this
+    verify_failures_max: int = Field(default=3, ge=1)  # error answers about one object before it is left undecided
     spin_rad: float = Field(default=2 * math.pi, gt=0)  # 12 x 30 deg
     max_spins: int = Field(default=2, ge=1)  # looks around (the first included) before `explored`
     keep_frontier_m: float = Field(default=0.5, ge=0)  # the current frontier survives a new list within this
@@ -415,9 +417,22 @@ class RtnavPolicy:
         oid = req.object_id
         assert oid is not None
         v = self._verdict(oid)
-        if a.error is not None or a.p_yes is None:  # never read as yes: asked again a little later
-            v.asked_views, v.retry_at = 0, view.now_s + self.cfg.verify_retry_s
-            self._record(records, view, "verdict_ignored", a.error or "no p_yes", object=oid)
+        if a.error is not None or a.p_yes is None:  # never read as yes: asked again a little later, or given up
+            v.failures += 1
+            why = a.error or "no p_yes"
+            self._record(records, view, "verdict_ignored", why, object=oid, failures=v.failures)
+            if v.failures < self.cfg.verify_failures_max:
+                # as if not asked (a recheck up close included): again after verify_retry_s
+                v.asked_views, v.asked_m, v.retry_at = 0, math.inf, view.now_s + self.cfg.verify_retry_s
+                return
+            # undecided: never asked again this episode, neither accepted nor blacklisted
+            v.retry_at, v.accepted_at_m = math.inf, None
+            given_up = dict(object=oid, failures=v.failures)
+            if self.target is not None and self.target.id == oid:  # a provisional target never confirmed up close
+                self.accepted = None
+                self._enter(records, view, self._explore_state(view), "verify_given_up", why, **given_up)
+            else:
+                self._record(records, view, "verify_given_up", why, **given_up)
             return
         obj = next((o for o in view.objects if o.id == oid), None)
         if a.p_yes >= self.cfg.accept_p_yes and obj is not None:

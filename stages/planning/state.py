@@ -107,7 +107,8 @@ class Verdict:
     accepted_at_m: float | None = None  # accepted, from this distance
     asked_views: int = 0  # the object's view count when last asked (0: ask on the next chance)
     asked_m: float = math.inf  # the robot's distance when last asked
-    retry_at: float = -math.inf  # after an unanswered verification: not before this time
+    retry_at: float = -math.inf  # after an unanswered verification: not before this time (inf: given up)
+    failures: int = 0  # error answers (no p_yes); verify_failures_max of them leave it undecided
     given_up: GiveUp | None = None  # the approach got nowhere (no path, no progress)
     retried: bool = False  # it had its one more approach
 

@@ -143,6 +143,87 @@ def test_a_target_accepted_from_afar_is_verified_again_up_close() -> None:
     assert p.target is None and p.phase == "explore"  # rejected up close: back to exploring
 
 
+def verify_requests(d) -> list:
+    return [r for r in d.requests if r.kind == "verify"]
+
+
+def test_failed_verifications_are_retried_a_bounded_number_of_times_then_left_undecided() -> None:
+    p = RtnavPolicy()  # the shipped verify_retry_s 2 and verify_failures_max 3
+    t = spun(p)
+    couch = obj(7, "couch", 0.0, -2.0)
+    records: list[dict] = []
+    for k, error in enumerate(["timeout", "unavailable", "malformed"]):
+        (verify,) = verify_requests(p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[couch])))
+        d = p.tick(view(t + 0.5, frontiers=[(5.0, 0.0)], objects=[couch],
+                        answers=[answer(verify.id, "verify", error=error)]))
+        records += d.records
+        assert p.target is None and p.verdicts[7].failures == k + 1
+        if k < 2:  # asked again, the same evidence and all, but not before verify_retry_s
+            assert not verify_requests(p.tick(view(t + 1.5, frontiers=[(5.0, 0.0)], objects=[couch])))
+        t += 3.0
+    assert [r["reason"] for r in records if r["kind"] == "verdict_ignored"] == ["timeout", "unavailable", "malformed"]
+    (given_up,) = [r for r in records if r["kind"] == "verify_given_up"]
+    assert (given_up["object"], given_up["failures"], given_up["reason"]) == (7, 3, "malformed")
+    # undecided: neither accepted nor blacklisted, and never asked again in the episode, whatever new evidence
+    v = p.verdicts[7]
+    assert v.rejections == 0 and v.accepted_at_m is None and p.target is None
+    for k in range(5):
+        closer = obj(7, "couch", 0.0, -2.0, n_views=10 + k)
+        d = p.tick(view(t + 10 * k, pose=(0.0, -1.0, 0.0), frontiers=[(5.0, 0.0)], objects=[closer]))
+        assert not verify_requests(d) and not [r for r in d.records if r["kind"] == "verify_given_up"]
+    # another couch is asked about as usual
+    d = p.tick(view(t + 60, frontiers=[(5.0, 0.0)], objects=[couch, obj(8, "couch", 3.0, -2.0)]))
+    assert [r.object_id for r in verify_requests(d)] == [8]
+
+
+def test_the_bound_is_a_policy_field_and_rejections_still_blacklist() -> None:
+    p = RtnavPolicy(PolicyConfig(verify_failures_max=1))
+    t = spun(p)
+    couch, other = obj(7, "couch", 0.0, -2.0), obj(8, "couch", 3.0, -2.0)
+    reqs = {r.object_id: r for r in verify_requests(p.tick(view(t, frontiers=[(5.0, 0.0)],
+                                                                      objects=[couch, other])))}
+    d = p.tick(view(t + 0.5, frontiers=[(5.0, 0.0)], objects=[couch, other],
+                    answers=[answer(reqs[7].id, "verify", error="refused"),
+                             answer(reqs[8].id, "verify", p_yes=0.1)]))
+    assert [r["kind"] for r in d.records if r["kind"] in ("verify_given_up", "reject")] == ["verify_given_up",
+                                                                                            "reject"]
+    assert p.verdicts[7].rejections == 0 and p.verdicts[8].rejections == 1
+
+
+def test_a_provisional_target_whose_recheck_keeps_failing_is_dropped_undecided() -> None:
+    p = RtnavPolicy()
+    t = spun(p)
+    couch = obj(7, "couch", 0.0, -5.0)
+    (verify,) = verify_requests(p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[couch])))
+    p.tick(view(t + 0.1, frontiers=[(5.0, 0.0)], objects=[couch], answers=[answer(verify.id, "verify", p_yes=0.97)]))
+    assert p.target_provisional  # seen from 5 m
+    near = (0.0, -4.5, 0.0)
+    t += 5
+    records: list[dict] = []
+    for _ in range(3):  # the recheck up close is asked again after each error, at most 3 times
+        (recheck,) = verify_requests(p.tick(view(t, pose=near, frontiers=[(5.0, 0.0)], objects=[couch])))
+        d = p.tick(view(t + 0.5, pose=near, frontiers=[(5.0, 0.0)], objects=[couch],
+                        answers=[answer(recheck.id, "verify", error="timeout")]))
+        records += d.records
+        t += 3.0
+    assert [r["kind"] for r in records].count("verify_given_up") == 1
+    assert p.target is None and p.phase == "explore" and p.verdicts[7].rejections == 0  # not blacklisted
+    d = p.tick(view(t, pose=near, frontiers=[(5.0, 0.0)], objects=[couch]))
+    assert not verify_requests(d) and p.target is None and d.goal.kind != "stop"
+
+
+def test_a_new_episode_asks_again_about_an_object_given_up() -> None:
+    p = RtnavPolicy(PolicyConfig(verify_failures_max=1))
+    t = spun(p)
+    couch = obj(7, "couch", 0.0, -2.0)
+    (verify,) = verify_requests(p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[couch])))
+    p.tick(view(t + 0.5, frontiers=[(5.0, 0.0)], objects=[couch],
+                answers=[answer(verify.id, "verify", error="timeout")]))
+    assert not verify_requests(p.tick(view(t + 5, frontiers=[(5.0, 0.0)], objects=[couch])))
+    nxt = View(t + 6, 1, "couch", (0.0, 0.0, 0.0), [(5.0, 0.0)], [couch], ["couch"], None)
+    assert verify_requests(p.tick(nxt))  # the verdicts are the episode's
+
+
 def test_no_progress_bans_the_frontier_and_no_frontier_ends_explored() -> None:
     p = RtnavPolicy()
     t = spun(p)
