@@ -56,6 +56,8 @@ def keep(name: str, command: list[str], root: Path = ROOT) -> Path:
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
+    commit = _git(root, "rev-parse", "HEAD")  # what runs: taken before, as the tree may move on meanwhile
+    dirty = bool(_git(root, "status", "--porcelain", "--untracked-files=no"))
     t0 = time.monotonic()
     proc = subprocess.run(command, capture_output=True, text=True, cwd=root)
     seconds = time.monotonic() - t0
@@ -68,8 +70,7 @@ def keep(name: str, command: list[str], root: Path = ROOT) -> Path:
             if src.is_file() and (f in RUN_FILES or src.stat().st_size <= MAX_LARGER):
                 shutil.copy2(src, out / f)
                 kept.append(f)
-    provenance = {"command": shown, "commit": _git(root, "rev-parse", "HEAD"),
-                  "uncommitted_changes": bool(_git(root, "status", "--porcelain", "--untracked-files=no")),
+    provenance = {"command": shown, "commit": commit, "uncommitted_changes": dirty,
                   "machine": machine(), "date": datetime.now(UTC).isoformat(timespec="seconds"),
                   "wall_s": round(seconds, 1), "exit_code": proc.returncode, "files": kept}
     (out / "provenance.json").write_text(json.dumps(provenance, indent=2) + "\n")
