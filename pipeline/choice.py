@@ -15,13 +15,15 @@ from typing import Annotated, Any, Union
 from pydantic import BaseModel, BeforeValidator, Field
 
 
-def _name_of(config: type[BaseModel]) -> str:
-    return config.model_fields["name"].default
+def name_of(config: type[BaseModel]) -> str | None:
+    """The name a config class answers to (None: not one of a choice)."""
+    field = config.model_fields.get("name")
+    return field.default if field is not None else None
 
 
 def Choice(*configs: type[BaseModel]) -> Any:
     """The type of a param that holds one of `configs`; the first is the default's."""
-    default = _name_of(configs[0])
+    default = name_of(configs[0])
 
     def shorthand(value: Any) -> Any:
         if isinstance(value, str):

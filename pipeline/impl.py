@@ -8,6 +8,7 @@ from typing import Annotated, Any, Union, get_args, get_origin
 
 from pydantic import BaseModel, ValidationError
 
+from pipeline.choice import name_of
 from pipeline.stage import Stage
 
 
@@ -48,11 +49,6 @@ def _models_in(annotation: Any) -> list[type[BaseModel]]:
     return []
 
 
-def _tag(model: type[BaseModel]) -> Any:
-    field = model.model_fields.get("name")
-    return field.default if field is not None else None
-
-
 def error_path(model: type[BaseModel], loc: tuple[Any, ...]) -> tuple[str, type[BaseModel] | None]:
     """A validation error's location as the graph file's path (a union's tag, which pydantic puts in
     the location, dropped), and the model that owns its last key."""
@@ -68,8 +64,8 @@ def error_path(model: type[BaseModel], loc: tuple[Any, ...]) -> tuple[str, type[
         owner = cur
         field = cur.model_fields.get(part) if cur is not None and isinstance(part, str) else None
         members = _models_in(field.annotation) if field is not None else []
-        if len(members) > 1 and i < len(parts) and any(_tag(m) == parts[i] for m in members):
-            cur = next(m for m in members if _tag(m) == parts[i])
+        if len(members) > 1 and i < len(parts) and any(name_of(m) == parts[i] for m in members):
+            cur = next(m for m in members if name_of(m) == parts[i])
             i += 1
         else:
             cur = members[0] if len(members) == 1 else None

@@ -173,8 +173,12 @@ class StageRunner:
         except RingFullTimeout:
             self.stats.publish_timeouts += 1
             return None
-        for name, src in checked.items():
-            np.copyto(ln.arrays[name], src, casting="no")
+        try:
+            for name, src in checked.items():
+                np.copyto(ln.arrays[name], src, casting="no")
+        except BaseException:
+            w.abandon_loan(ln)  # a loan taken is committed or given back, whatever happens
+            raise
         ln.meta = meta
         ln.sim_time = out.sim_time if out.sim_time is not None else (primary.sim_time if primary else 0.0)
         ln.frame_id = out.frame_id if out.frame_id is not None else (primary.frame_id if primary else 0)
@@ -196,6 +200,7 @@ class StageRunner:
             for checked, meta, out in msgs[1:]:
                 later.append((port, ({k: v.copy() for k, v in checked.items()} if borrows else checked, meta, out)))
         loans: list[tuple[Slot | Ring, Loan]] = []
+        full: set[str] = set()  # `block` rings that stayed full: the rest of their burst is not tried
         first_seq = 0
         try:
             for port, msgs in batches.items():
@@ -204,6 +209,8 @@ class StageRunner:
                     ln = self._fill(w, *msgs[0], primary)
                     if ln is not None:
                         loans.append((w, ln))
+                    else:
+                        full.add(port)
             if borrows and not all(b.still_valid() for b in borrows):
                 self.stats.torn_inputs += 1
                 return 0  # the loans are abandoned below
@@ -212,11 +219,16 @@ class StageRunner:
                 seq = w.commit_loan(ln)
                 first_seq = first_seq or seq
             for port, msg in later:
+                if port in full:
+                    self.stats.publish_timeouts += 1
+                    continue
                 w = self.writers[port]
                 ln = self._fill(w, *msg, primary)
-                if ln is not None:
-                    seq = w.commit_loan(ln)
-                    first_seq = first_seq or seq
+                if ln is None:
+                    full.add(port)
+                    continue
+                seq = w.commit_loan(ln)
+                first_seq = first_seq or seq
         finally:
             for w, ln in loans:
                 w.abandon_loan(ln)

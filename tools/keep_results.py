@@ -37,7 +37,7 @@ def machine() -> str:
     model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
                   if line.startswith("model name")), platform.processor() or "unknown CPU")
     mem_gib = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
-    return f"{os.cpu_count()} vCPU {model}, {mem_gib:.0f} GiB, no GPU"
+    return f"{os.cpu_count()} vCPU {model}, {mem_gib:.0f} GiB"
 
 
 def run_dir_of(command: list[str]) -> Path | None:

@@ -104,17 +104,28 @@ class Frame:
 def _open_within(opener: Callable[[], cv2.VideoCapture], timeout_s: float, what: str) -> cv2.VideoCapture:
     """Open on a helper thread, so that a backend ignoring its timeout cannot hang setup."""
     box: list[cv2.VideoCapture | BaseException] = []
+    lock = threading.Lock()
+    gave_up = threading.Event()
 
     def run() -> None:
         try:
-            box.append(opener())
+            result: cv2.VideoCapture | BaseException = opener()
         except BaseException as exc:  # handed to the caller's thread
-            box.append(exc)
+            result = exc
+        with lock:
+            if gave_up.is_set():  # too late: nobody will use it, so it holds no device
+                if not isinstance(result, BaseException):
+                    result.release()
+                return
+            box.append(result)
 
     t = threading.Thread(target=run, name="camera-open", daemon=True)
     t.start()
     t.join(timeout_s)
-    if not box:
+    with lock:
+        if not box:
+            gave_up.set()
+    if gave_up.is_set():
         raise SourceError(f"{what} did not answer within {timeout_s:g} s (open_timeout_s)")
     if isinstance(box[0], BaseException):
         raise SourceError(f"{what} does not open: {box[0]}")

@@ -53,22 +53,23 @@ class PlannerStage(Stage):
             embed = default_embedder()  # one model for every vocabulary, loaded now, not on the clock
             self.rankers = {v: VocabularyRanker(vocabulary_of(v), embed=embed, floor=p.synonym_floor)
                             for v in VOCABULARIES}
-            embed(["warm up"])
+            for ranker in self.rankers.values():
+                ranker(["warm up"])  # the first ranking's costs paid at setup
             if "queries" not in ctx.channels:
                 ctx.log.warning("synonyms: no queries channel to the detector; confirmed synonyms only logged")
         self.policy = RtnavPolicy(p.policy, self._rank if self.rankers else None)
         self.log: IO[str] | None = open(ctx.run_dir / "decisions.jsonl", "a") if ctx.run_dir else None  # noqa: SIM115
         self.records: list[dict] = []  # kept when there is no run folder (unit tests)
         self.episode: int | None = None
+        self.held: list[m.VlmAnswerMeta] = []  # synonyms answers waiting for the detector's vocabulary
         self.sent: Counter[str] = Counter()
         self.ignored: Counter[str] = Counter()
 
     def _rank(self, aliases: list[str]) -> list[str]:
         """The detector's labels nearest to the VLM's aliases, in the vocabulary it reports in."""
         ranker = self.rankers.get(self.vocabulary)
-        if ranker is None:
-            self.ctx.log.warning("synonyms: the detector's vocabulary is not known yet (%r): nothing to rank",
-                                 self.vocabulary)
+        if ranker is None:  # an answer is held until the vocabulary is known: a name no ranker has
+            self.ctx.log.warning("synonyms: the detector's vocabulary %r has no ranker", self.vocabulary)
             return []
         return ranker(aliases)
 
@@ -86,7 +87,10 @@ class PlannerStage(Stage):
         if ob is not None and ob.meta.index == s.index:
             objects, labels = ob.meta.objects, ob.meta.target_labels
             self.vocabulary = ob.meta.vocabulary or self.vocabulary
-        answers = [a.meta for a in inputs.get("vlm_answers") or []]
+        answers = self.held + [a.meta for a in inputs.get("vlm_answers") or []]
+        # the synonyms proposal is ranked in the detector's vocabulary: held until it is known
+        self.held = [a for a in answers if a.kind == "synonyms" and self.rankers and not self.vocabulary]
+        answers = [a for a in answers if a not in self.held]
         if s.index != self.episode:
             self._report()
             self.episode = s.index

@@ -61,7 +61,7 @@ class Spinning:
 @dataclass
 class Exploring:
     progress: ProgressWatchdog
-    oscillation: OscillationWatchdog = field(default_factory=OscillationWatchdog)
+    oscillation: OscillationWatchdog  # made with the policy's OscillationConfig
     frontier: Point | None = None
     no_frontier_since: float | None = None
     phase: Phase = field(default=Phase.EXPLORE, init=False)

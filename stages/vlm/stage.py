@@ -1,8 +1,8 @@
 """The VLM stage: a thin adapter from the `requests` ring to `VlmService` and back to `answers`.
 
 Runs on a timer (e.g. `rate_hz: 20`). Each step hands the ring's new requests (stamped with their
-write time) and the newest `truth` to the service, and publishes at most one answer (the runtime
-writes one message per port per step; a burst drains one per step). The model runs in a worker
+write time) and the newest `truth` to the service, and publishes at most one answer (a burst
+drains one per step: its tests pin that rule; the runtime would take a list). The model runs in a worker
 thread, so a step takes a fraction of a millisecond whatever the backend is doing (p99 ~3 ms here).
 
 `backend` chooses the implementation by name, with its own config beside the name:

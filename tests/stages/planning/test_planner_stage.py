@@ -8,6 +8,7 @@ import numpy as np
 
 from pipeline.stage import received
 from stages.common import messages as m
+from stages.planning.policy import RtnavPolicy
 from stages.planning.stage import PlannerStage
 from tests.stages.builders import state
 
@@ -72,3 +73,17 @@ def test_the_episode_figures_are_the_planners_own() -> None:
     planner.teardown()
     ((table, row),) = planner.ctx.rows
     assert table == "episodes" and row == {"key": 0, "planner_requests": {}, "planner_ignored": {}}
+
+
+def test_a_synonyms_proposal_waits_for_the_detectors_vocabulary() -> None:
+    planner = PlannerStage.for_test(dims={"F": 8})
+    ranked: list[list[str]] = []
+    planner.rankers = {"categories": lambda aliases: ranked.append(aliases) or ["bench"]}
+    planner.policy = RtnavPolicy(planner.policy.cfg, planner._rank)
+    (ask,) = planner.step(inputs(1))["vlm_requests"]  # the proposal, asked at the episode's start
+    proposal = received({}, m.VlmAnswerMeta(id=ask.meta.id, kind="synonyms", index=0, latency_ms=5.0,
+                                            synonyms=["sofa"]))
+    out = planner.step(inputs(2, answers=[proposal]))  # no detection yet: the vocabulary is unknown
+    assert ranked == [] and "vlm_requests" not in out
+    out = planner.step(inputs(3, ob=objects([], vocabulary="categories")))  # now it is: ranked, confirmed next
+    assert ranked == [["sofa"]] and [o.meta.candidates for o in out["vlm_requests"]] == [["bench"]]
