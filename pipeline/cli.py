@@ -76,19 +76,34 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UserError(f"--limit {args.limit}: expected at least 1 episode")
     if args.episodes is not None and not Path(args.episodes).exists():
         raise UserError(f"--episodes {args.episodes}: no such file")
-    graph = load_checked(args.graph, args.clock, args.set, args)
+    sets = [*args.set, *([f"seed={args.seed}"] if args.seed is not None else [])]
+    graph = load_checked(args.graph, args.clock, sets, args)
+    lockstep = graph.clock == "lockstep"
+    if args.latency_from is not None and not lockstep:
+        raise UserError("--latency-from: only a lockstep run replays latencies (add --clock lockstep)")
+    if lockstep:
+        from pipeline.lockstep_run import LockstepRun, check_lockstep
+
+        check_lockstep(resolve_graph(graph, args.graph)[1], args.graph)  # refused before a run folder exists
     run_dir = new_run_dir(args.out)
     print(f"run folder: {run_dir}", flush=True)
     progress = None if args.quiet or not sys.stdout.isatty() else ProgressLine(run_dir, sys.stdout)
     try:
-        summary = Supervisor(graph, args.graph, run_dir, progress).run(args.duration)
+        if lockstep:
+            summary = LockstepRun(graph, args.graph, run_dir, progress, args.latency_from, args.duration).run()
+        else:
+            summary = Supervisor(graph, args.graph, run_dir, progress).run(args.duration)
     finally:
         if progress is not None:
             progress.close()
     if summary.get("user_error"):
         raise UserError(summary["user_error"])
-    print(f"stopped: {summary['stop_reason']} after {summary['duration_s']:.1f} s; "
-          f"supervisor CPU {summary['supervisor_cpu_pct']:.2f}% of one core")
+    if lockstep:
+        print(f"stopped: {summary['stop_reason']} after {summary['virtual_s']:.1f} virtual s in "
+              f"{summary['duration_s']:.1f} wall s (real-time factor {summary['real_time_factor']:.2f})")
+    else:
+        print(f"stopped: {summary['stop_reason']} after {summary['duration_s']:.1f} s; "
+              f"supervisor CPU {summary['supervisor_cpu_pct']:.2f}% of one core")
     for name, s in summary["stages"].items():
         if s["ended"] and s["ended"] != "stopped" and not s["ended"].startswith("finished"):
             print(f"stage {name}: {s['ended']}")
@@ -164,8 +179,12 @@ def build_parser() -> Parser:
     r = sub.add_parser("run", help="run a graph file under the supervisor")
     r.add_argument("graph")
     r.add_argument("--out", help="run folder (default: a new folder under runs/)")
-    r.add_argument("--duration", type=float, help="seconds to run (default: until stopped)")
-    r.add_argument("--clock", choices=["real", "sync"], help="override the graph's clock")
+    r.add_argument("--duration", type=float, help="seconds to run, virtual under lockstep (default: until stopped)")
+    r.add_argument("--clock", choices=["real", "sync", "lockstep"], help="override the graph's clock (lockstep: "
+                                                                          "virtual time, latency models per stage)")
+    r.add_argument("--seed", type=int, help="short for --set seed=S: keys every random draw")
+    r.add_argument("--latency-from", metavar="RUN_DIR", help="lockstep: each stage's latency drawn from the step "
+                                                             "times that run measured (its trace.json)")
     r.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="override a field of the graph, e.g. stages.sim.params.limit=3 (repeatable)")
     r.add_argument("--episodes", help="short for --set stages.S.params.episodes=FILE on each stage S taking it")

@@ -17,7 +17,7 @@ def make_context(graph: Graph, stage: str, resolved: Resolved, run: str, run_dir
         reads={p: graph.channels[c].message_spec() for p, c in d.reads.items()},
         writes={p: graph.channels[c].message_spec() for p, c in d.writes.items()},
         threads=d.thread_count, log=logging.getLogger(f"rtnav.{stage}"), run_dir=run_dir, dims=dict(resolved.dims),
-        channels={**d.reads, **d.writes})
+        channels={**d.reads, **d.writes}, seed=graph.seed)
 
 
 def set_up(resolved: Resolved, ctx: StageContext) -> Stage:

@@ -1,6 +1,7 @@
 """Graph files (contract): the typed schema, loading, and the one-line errors that name the field.
 
-    clock: real | sync
+    clock: real | sync | lockstep
+    seed: 0                 # keys every random draw of a lockstep run (and the stages' own noise)
     channels:
       frames: {kind: slot, cells: 3, meta_max: 4096, arrays: {rgb: {dtype: uint8, shape: [240, 320, 3]}}}
       events: {kind: ring, depth: 16, policy: overwrite}
@@ -28,6 +29,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from pipeline.errors import GraphError
+from pipeline.latency import LatencySpec
 from shm import ArraySpec, MessageSpec, SpecError
 from shm.layout import MAX_META_BYTES
 
@@ -95,6 +97,8 @@ class StageDecl(Strict):
     # slot cells (no copy); its outputs are committed only if those stayed whole, else dropped and
     # counted as torn inputs. For steps shorter than (cells - 1) writer periods.
     inputs: Literal["copy", "borrow"] = "copy"
+    # lockstep: how long a step takes in virtual time (pipeline.latency); None: its own wall time
+    latency: LatencySpec | None = None
 
     @field_validator("reads", "writes", mode="before")
     @classmethod
@@ -136,7 +140,8 @@ class StageDecl(Strict):
 
 
 class Graph(Strict):
-    clock: Literal["real", "sync"] = "real"
+    clock: Literal["real", "sync", "lockstep"] = "real"
+    seed: int = Field(default=0, ge=0)
     channels: dict[str, ChannelDecl] = Field(default_factory=dict)
     stages: dict[str, StageDecl]
 
@@ -181,8 +186,9 @@ def _model_at(loc: tuple[Any, ...]) -> type[BaseModel] | None:
         if field is None:
             return None
         ann = field.annotation
-        nxt = {"channels": ChannelDecl, "stages": StageDecl, "arrays": ArrayDecl, "restart": RestartDecl}
-        if str(loc[i]) in ("channels", "stages", "arrays"):
+        nxt = {"channels": ChannelDecl, "stages": StageDecl, "arrays": ArrayDecl, "restart": RestartDecl,
+               "kinds": LatencySpec}
+        if str(loc[i]) in ("channels", "stages", "arrays", "kinds"):
             model, i = nxt[str(loc[i])], i + 2
         elif isinstance(ann, type) and issubclass(ann, BaseModel):
             model, i = ann, i + 1

@@ -166,7 +166,7 @@ class StageRunner:
         return msgs
 
     def _fill(self, w: Slot | Ring, checked: dict[str, np.ndarray], meta: Any, out: Out,
-              primary: Received | None) -> Loan | None:
+              primary: Received | None, stamp_ns: int | None = None) -> Loan | None:
         """A loaned cell holding the message (None: a `block` ring stayed full, counted)."""
         try:
             ln = w.begin_loan(BLOCK_TIMEOUT_S)
@@ -180,21 +180,30 @@ class StageRunner:
             w.abandon_loan(ln)  # a loan taken is committed or given back, whatever happens
             raise
         ln.meta = meta
+        ln.stamp_ns = stamp_ns
         ln.sim_time = out.sim_time if out.sim_time is not None else (primary.sim_time if primary else 0.0)
         ln.frame_id = out.frame_id if out.frame_id is not None else (primary.frame_id if primary else 0)
         return ln
 
-    def publish(self, outputs: Outputs | None, primary: Received | None, borrows: list[Borrowed] = ()) -> int:
-        """Write every output into a loaned cell, then commit them all, or none if a borrowed input
-        was overwritten meanwhile (what was computed from it may be torn). A ring port's further
-        messages (a list) follow, each in turn (a writer holds one loan per channel at a time), from
-        copies taken before that check. Returns the first seq."""
+    def check_outputs(self, outputs: Outputs | None) -> dict[str, list[tuple[dict[str, np.ndarray], Any, Out]]]:
+        """Per written port, its messages checked against the channel and the port's schema."""
         if outputs is None:
-            return 0
+            return {}
         if not isinstance(outputs, Mapping):
             raise StageError(f"stage {self.name!r}: step() returned {type(outputs).__name__}, expected a "
                              "dict of port -> Out (a ring port: or a list of Out) or None")
-        batches = {port: self._messages(port, out) for port, out in outputs.items()}
+        return {port: self._messages(port, out) for port, out in outputs.items()}
+
+    def publish(self, outputs: Outputs | None, primary: Received | None, borrows: list[Borrowed] = (),
+                stamp_ns: int | None = None, checked: dict | None = None) -> int:
+        """Write every output into a loaned cell, then commit them all, or none if a borrowed input
+        was overwritten meanwhile (what was computed from it may be torn). A ring port's further
+        messages (a list) follow, each in turn (a writer holds one loan per channel at a time), from
+        copies taken before that check. Returns the first seq. `stamp_ns` (lockstep: the virtual
+        commit time) stamps every message; None stamps them when committed."""
+        batches = checked if checked is not None else self.check_outputs(outputs)
+        if not batches:
+            return 0
         later = []  # a ring's second message on: copied now if borrowed inputs may be overwritten meanwhile
         for port, msgs in batches.items():
             for checked, meta, out in msgs[1:]:
@@ -206,7 +215,7 @@ class StageRunner:
             for port, msgs in batches.items():
                 if msgs:
                     w = self.writers[port]
-                    ln = self._fill(w, *msgs[0], primary)
+                    ln = self._fill(w, *msgs[0], primary, stamp_ns)
                     if ln is not None:
                         loans.append((w, ln))
                     else:
@@ -223,7 +232,7 @@ class StageRunner:
                     self.stats.publish_timeouts += 1
                     continue
                 w = self.writers[port]
-                ln = self._fill(w, *msg, primary)
+                ln = self._fill(w, *msg, primary, stamp_ns)
                 if ln is None:
                     full.add(port)
                     continue
@@ -233,7 +242,7 @@ class StageRunner:
             for w, ln in loans:
                 w.abandon_loan(ln)
         if first_seq:
-            now = time.monotonic_ns()
+            now = time.monotonic_ns() if stamp_ns is None else stamp_ns
             self.stats.first_out_ns = self.stats.first_out_ns or now
             self.stats.last_out_ns = now
         return first_seq

@@ -111,10 +111,25 @@ class StageContext:
     progress: dict[str, Any] | None = None  # the last `write_progress` document
     rows: list[tuple[str, dict[str, Any]]] = field(default_factory=list)  # what `write_record` wrote
     loop_stats: Callable[[], dict[str, int]] = field(default=lambda: {"steps": 0, "missed_ticks": 0})
+    seed: int = 0  # the graph's seed: keys the stage's random draws (`rng`)
+    # the run's clock: the monotonic clock, or under `clock: lockstep` the virtual time of this step
+    clock_ns: Callable[[], int] = field(default=time.monotonic_ns)
+    latency: Any = None  # lockstep: the stage's pipeline.latency.LatencyModel (for one that models its requests')
 
-    @staticmethod
-    def now_ns() -> int:
-        return time.monotonic_ns()
+    def now_ns(self) -> int:
+        """The run's time in ns: every timestamp a stage compares against this (`Received.write_ns`, deadlines)."""
+        return self.clock_ns()
+
+    @property
+    def lockstep(self) -> bool:
+        return self.clock == "lockstep"
+
+    def rng(self, *key: int | str) -> np.random.Generator:
+        """A random generator keyed by (seed, stage, *key), e.g. `ctx.rng(episode_id, frame)`: the same key
+        gives the same draws in every run, whatever ran before (no shared stream)."""
+        from pipeline.latency import keyed_rng
+
+        return keyed_rng(self.seed, self.name, *key)
 
     def finish(self, reason: str) -> None:
         """Ask for the whole pipeline to stop after this step (e.g. the last episode is done)."""
@@ -197,6 +212,13 @@ class Stage:
     reads: ClassVar[dict[str, Port]] = {}
     writes: ClassVar[dict[str, Port]] = {}
     ctx: StageContext
+    # lockstep (pipeline.lockstep): the virtual time a step takes when the graph gives the stage no
+    # `latency:` (None: its measured wall time; the sim's 0: the world's tick takes no time)
+    lockstep_latency_ms: ClassVar[float | None] = None
+    # lockstep: the step commits at once and the stage draws its work's latency itself (the VLM's requests)
+    own_latency: ClassVar[bool] = False
+    # a reason the stage cannot run in virtual time (it reads the wall clock: a camera, a ROS bridge)
+    wall_clock_only: ClassVar[str | None] = None
 
     @classmethod
     def dims(cls, params: BaseModel) -> dict[str, int]:

@@ -36,3 +36,35 @@ class Ticker:
             self.k += skipped
         self.k += 1
         return True
+
+
+class VirtualTicker:
+    """The Ticker's schedule on the lockstep clock (integer ns): tick k falls at origin + k * 10^9 // rate.
+
+    A stage still busy past one or more whole periods beyond its tick has those ticks counted missed
+    and skipped, the same arithmetic as the wall-clock Ticker.
+    """
+
+    def __init__(self, rate_hz: float, origin_ns: int):
+        self.rate_hz = rate_hz
+        self.origin_ns = origin_ns
+        self.k = 0
+        self.missed = 0
+
+    def tick_ns(self, k: int) -> int:
+        if float(self.rate_hz).is_integer():
+            return self.origin_ns + k * 10**9 // int(self.rate_hz)
+        return self.origin_ns + int(k * 1e9 / self.rate_hz)
+
+    def due_ns(self) -> int:
+        return self.tick_ns(self.k)
+
+    def take(self, now_ns: int) -> None:
+        """A step starts at `now_ns` (at or after the due tick): skip the ticks it is whole periods late for."""
+        late = now_ns - self.due_ns()
+        period = 1e9 / self.rate_hz
+        if late >= period:
+            skipped = math.floor(late / period)
+            self.missed += skipped
+            self.k += skipped
+        self.k += 1

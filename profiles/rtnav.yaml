@@ -7,6 +7,10 @@
 # Variants without a copied file, e.g. the ceiling of the agent's own logic:
 #   --set stages.vlm.params.backend=oracle --set stages.detector.params.backend=semantic (the obs channel
 #   then carries the masks the semantic stand-in reads: see profiles/rtnav-oracle.yaml)
+# `latency:` is each stage's step time under `--clock lockstep` (virtual time; pipeline/latency.py):
+# lognormal fits of the step times the defaults run measured on this machine (docs/results/agent-rtnav:
+# median = p50, sigma = ln(p95 / p50) / 1.645). The wall-clock clocks ignore it. `--set
+# stages.S.latency={measured: true}` replays this machine's own times instead.
 extends: perception.yaml
 channels:
   oracle_path: null
@@ -33,8 +37,10 @@ stages:
     writes: [detections]
     params: {backend: {name: centernet, runner: auto-320}}  # bf16-320 with native bf16, else fast-320
     restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
+    latency: {lognormal: {median_ms: 136, sigma: 0.37, floor_ms: 90}}
   mapper:
     params: {min_obstacle_height: 0.15}
+    latency: {lognormal: {median_ms: 41, sigma: 0.64, floor_ms: 20}}
     restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
   planner:
     impl: stages.planning.stage:PlannerStage
@@ -52,6 +58,7 @@ stages:
     # 0.62 (the probe's) stays, just under it.
     params: {policy: {accept_p_yes: 0.62, reject_p_yes: 0.56}, synonyms: false}
     restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
+    latency: {lognormal: {median_ms: 0.75, sigma: 0.26, floor_ms: 0.3}}
   path:  # fast marching off the control loop: nav never waits for a plan (a long plan skips states)
     impl: stages.nav.path_stage:PathStage
     trigger: state
@@ -60,6 +67,7 @@ stages:
     reads: [state, map, goal, nav_status]
     writes: [path]
     restart: {policy: on-failure, max: 3, backoff_s: 0.2, on_give_up: stop}
+    latency: {lognormal: {median_ms: 0.36, sigma: 2.0, floor_ms: 0.2}}  # a replan now and then (p95 11 ms)
   nav:
     impl: stages.nav.stage:NavStage
     trigger: state
@@ -68,6 +76,7 @@ stages:
     reads: [state, path, goal]
     writes: [cmd, nav_status]
     restart: {policy: on-failure, max: 3, backoff_s: 0.2, on_give_up: stop}
+    latency: {lognormal: {median_ms: 1.1, sigma: 0.77, floor_ms: 0.5}}
   vlm:
     impl: stages.vlm.stage:VlmStage
     rate_hz: 20
@@ -76,4 +85,11 @@ stages:
     reads: {requests: vlm_requests, truth: truth}
     writes: {answers: vlm_answers}
     params: {backend: {name: local}}
+    # lockstep: each request's latency (stamp to answer, queueing included) as the defaults measured
+    # Gemma's; the stage's own steps take no virtual time
+    latency:
+      kinds:
+        choose: {lognormal: {median_ms: 2400, sigma: 0.26, floor_ms: 800}}
+        verify: {lognormal: {median_ms: 3450, sigma: 0.47, floor_ms: 800}}
+        synonyms: {lognormal: {median_ms: 3000, sigma: 0.4, floor_ms: 800}}
     restart: {policy: on-failure, max: 3, backoff_s: 1.0, on_give_up: continue}  # the planner falls back

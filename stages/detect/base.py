@@ -17,6 +17,7 @@ class FrameInput:
     depth: np.ndarray | None = None  # (H, W) float32 metres
     instance: np.ndarray | None = None  # (H, W) int, 0 = nothing / structure
     category: np.ndarray | None = None  # (H, W) int, stages.common.categories.CATEGORY_ID
+    key: tuple[int | str, ...] = ()  # which frame this is (episode, frame id): keys a stand-in's random draws
 
 
 @dataclass

@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from pipeline.errors import UserError
+from pipeline.latency import keyed_rng
 from stages.common.categories import CATEGORIES
 from stages.detect.base import Detections, FrameInput, boxes_of_instances
 from stages.detect.configs import SemanticConfig
@@ -27,7 +28,6 @@ class SemanticDetector:
 
     def __init__(self, cfg: SemanticConfig | None = None) -> None:
         self.cfg = cfg or SemanticConfig()
-        self.rng = np.random.default_rng(self.cfg.seed)
 
     @property
     def threshold(self) -> float:
@@ -44,7 +44,9 @@ class SemanticDetector:
         if frame.instance is None or frame.category is None:
             raise UserError("detector 'semantic' needs the simulator's masks: give the obs channel "
                             "instance and category arrays")
-        p, rng = self.cfg, self.rng
+        p = self.cfg
+        # keyed by the frame (episode, frame id): a frame's noise does not depend on what came before it
+        rng = keyed_rng(p.seed, "semantic", *frame.key)
         h, w = frame.instance.shape
         boxes, scores, labels = [], [], []
         for inst, (x1, y1, x2, y2, n) in boxes_of_instances(frame.instance).items():

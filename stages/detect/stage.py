@@ -106,7 +106,8 @@ class DetectStage(Stage):
             self._add_synonyms(q.meta.labels)
         self.stamps.append(obs.write_ns)
         a = obs.arrays
-        frame = FrameInput(np.asarray(a["rgb"]), np.asarray(a["depth"]), a.get("instance"), a.get("category"))
+        frame = FrameInput(np.asarray(a["rgb"]), np.asarray(a["depth"]), a.get("instance"), a.get("category"),
+                           key=(meta.episode, obs.frame_id))
         det = self.detector.detect(frame)
         det = det.select(np.argsort(-det.scores)[: self.capacity])
         arrays = self.pack(det, frame, np.asarray(a["pose"], np.float64), meta.camera)

@@ -50,7 +50,6 @@ class MapperStage(Stage):
         self.episode_id = ""
         self.last_detections = -1
         self.vocabulary = ""  # the detector's label set, from its newest message (kept across episodes)
-        self.rng = np.random.default_rng(0)
 
     def _reset(self, index: int, episode: str, pose: np.ndarray, cam: m.CameraMeta) -> None:
         """Empty maps centred on the episode's first pose (as VLFM's: the start is the map centre)."""
@@ -144,7 +143,8 @@ class MapperStage(Stage):
             pts = back_project(depth, cam.hfov_deg, (pose[0], floor_y + cam.height, pose[1]), pose[2], pose[3],
                                mask=mask, min_depth=cam.min_depth, max_depth=cam.max_depth)
             if len(pts) > self.p.max_points:
-                pts = pts[self.rng.choice(len(pts), self.p.max_points, replace=False)]
+                rng = self.ctx.rng(self.episode_id, dets.frame_id, i)  # keyed by the detection, no stream
+                pts = pts[rng.choice(len(pts), self.p.max_points, replace=False)]
             edge = x1 <= 1 or y1 <= 1 or x2 >= w - 1 or y2 >= h - 1  # VLFM: cut off by the frame
             self.graph.add_detection(label, float(dets.arrays["scores"][i]), pts, dets.frame_id, pose,
                                      provisional=edge, camera_y=floor_y + cam.height, floor_y=floor_y)

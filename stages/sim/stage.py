@@ -5,6 +5,10 @@ stays active until a newer arrives; commands computed from an older state than t
 are dropped, by step id) and publishes the state; RGB-D is rendered and published at `camera_hz`.
 `sync`: the world waits: a tick without a new command does nothing; a new command is applied for
 one step (velocities) or to its end (a discrete action), then the state and a fresh frame go out.
+`lockstep`: `real`'s rule on the run's virtual clock (`ctx.now_ns()`); the runtime runs the episodes
+one at a time (`episode_count`, `start_episode`, `episode_running`), each from a fresh world.
+An episode's index (its key in the records, `index` in the metas) is its position in the episode
+file, so an episode run alone (`first=k, limit=1`) is the same episode as inside the full list.
 Each finished episode is a record of the `episodes` table (joined with what the other stages know of
 it into the run folder's `episodes.jsonl`), and the aggregate so far
 (with the sim's own missed ticks) goes out through the results hook; after the last episode the
@@ -15,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from typing import Literal
 
 import numpy as np
@@ -71,6 +74,7 @@ class SimStage(Stage):
     """Reads `cmd`; writes `state` (every tick), `obs` (RGB-D at camera_hz), `oracle_path` (privileged)."""
 
     Params = SimParams
+    lockstep_latency_ms = 0.0  # the world's tick takes no virtual time
     reads = {"cmd": m.CMD}
     writes = {"state": m.STATE, "obs": m.OBS, "oracle_path": m.ORACLE_PATH.optional(), "truth": m.TRUTH.optional()}
 
@@ -83,9 +87,9 @@ class SimStage(Stage):
         if not p.episodes:
             raise UserError(f"stage {ctx.name}: no episodes (give `run --episodes FILE` or "
                             f"--set stages.{ctx.name}.params.episodes=FILE)")
-        self.episodes: list[Episode] = read_episodes(p.episodes)[p.first::p.stride]
-        if p.limit:
-            self.episodes = self.episodes[: p.limit]
+        every = read_episodes(p.episodes)
+        self.positions = list(range(len(every)))[p.first::p.stride][: p.limit]  # file positions: the indices
+        self.episodes: list[Episode] = [every[i] for i in self.positions]
         if not self.episodes:
             raise UserError(f"{p.episodes}: no episodes")
         self.camera = CameraConfig(p.width, p.height, p.hfov_deg, p.camera_height, p.min_depth, p.max_depth)
@@ -100,7 +104,8 @@ class SimStage(Stage):
             raise UserError(f"stage {ctx.name}: rate_hz must be 30 (the world steps at 1/30 s), got {ctx.rate_hz}")
         self.render_every = max(1, round(30.0 / p.camera_hz))
         self.results: list[EpisodeMetrics] = []
-        self.index = -1
+        self.pos = -1  # in the selected episodes
+        self.index = -1  # the episode's position in the file
         self.step_id = 0
         self.last_cmd_step = -1
         self.command = Command()
@@ -115,21 +120,40 @@ class SimStage(Stage):
                                            time_limit_s=p.max_episode_s,
                                            shading=ShadingConfig(p.shading, p.exposure, p.blur_sigma, p.noise_std))
             self.sims[key].check(e)  # refuse a bad episode now, not halfway through the run
-        self._next_episode()
+        self.lockstep = ctx.lockstep
+        self.between = False  # lockstep: the episode ended, the next not started yet
+        if not self.lockstep:
+            self._next_episode()
         ctx.write_progress(0, len(self.episodes), "episodes")  # the terminal's progress line
 
     @staticmethod
     def _key(e: Episode) -> tuple[str, float]:
         return e.scene_id, round(float(e.start_position[1]), 2)
 
+    # ---- lockstep: the runtime starts each episode (pipeline.lockstep.EpisodeSource) -------------------
+    def episode_count(self) -> int:
+        return len(self.episodes)
+
+    def start_episode(self, i: int) -> str:
+        """The i-th selected episode from a fresh start (step ids from 0); returns its key for keyed draws."""
+        self.pos = i - 1
+        self.step_id, self.last_cmd_step = 0, -1
+        self._next_episode()
+        self.between = False
+        return self.sim.episode.episode_id
+
+    def episode_running(self) -> bool:
+        return not self.between
+
     def _next_episode(self) -> None:
-        self.index += 1
-        e = self.episodes[self.index]
+        self.pos += 1
+        self.index = self.positions[self.pos]
+        e = self.episodes[self.pos]
         self.sim = self.sims[self._key(e)]
         self.sim.reset(e)
         self.command = Command()
         self.primitive: Primitive | None = None
-        self.wall0: float | None = None  # the episode's clock starts at its first tick
+        self.wall0: int | None = None  # ns: the episode's clock starts at its first tick
         self.cmd_ns = 0  # when the held velocity command was written
         self.stale_cmd = False
         self.actions = 0
@@ -139,15 +163,18 @@ class SimStage(Stage):
         self.tick = 0
 
     def _end_episode(self) -> None:
-        completion = self.sim.sim_time if self.sync else time.monotonic() - (self.wall0 or time.monotonic())
+        now = self.ctx.now_ns()
+        completion = self.sim.sim_time if self.sync else (now - (self.wall0 or now)) / 1e9
         metrics = self.sim.score(completion)
         self.results.append(metrics)
         truth = self._truth()  # where the goals were: for calibrating a verifier on this run
         self.ctx.write_record("episodes", self.index, {**metrics.to_json(), "goal_objects": truth.objects,
                                                         "goal_radius_m": truth.radius_m})
         self._write_results()
-        if self.index + 1 >= len(self.episodes):
+        if self.pos + 1 >= len(self.episodes):
             self.ctx.finish(f"{len(self.results)} episodes done")
+        elif self.lockstep:
+            self.between = True
         else:
             self._next_episode()
 
@@ -205,7 +232,7 @@ class SimStage(Stage):
         cmd = self.command
         timeout = self.ctx.params.cmd_timeout_s
         if timeout is not None and not self.sync and self.primitive is None:
-            stale = time.monotonic_ns() - self.cmd_ns > timeout * 1e9
+            stale = self.ctx.now_ns() - self.cmd_ns > timeout * 1e9
             if stale and not self.stale_cmd:
                 self.ctx.log.warning("episode %s: no command for %.2f s: the robot stops", self.sim.episode.episode_id,
                                      timeout)
@@ -239,11 +266,11 @@ class SimStage(Stage):
                     self.sim.time_out()  # the action budget is spent: that was the last one applied
             render = True
         else:
-            now = time.monotonic()
+            now = self.ctx.now_ns()
             if self.wall0 is None:
                 self.wall0 = now
-            # Real time: the world is where the wall clock says, even after missed ticks.
-            due = max(1, int((now - self.wall0) / DT) + 1 - self.sim.steps)
+            # Real time: the world is where the run's clock says, even after missed ticks.
+            due = max(1, int((now - self.wall0) / 1e9 / DT) + 1 - self.sim.steps)
             for _ in range(min(due, MAX_CATCH_UP)):
                 if self.sim.done:
                     break

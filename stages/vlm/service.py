@@ -7,14 +7,22 @@ publishes one message per step): real answers before error notices, each re-chec
 deadline at that moment, so nothing is ever published after its deadline except as `expired`.
 Backends run in a worker thread (`concurrency` at once) so a step never waits for a model; an
 `inline` backend (the oracle stand-in) answers at once and its answer is held until `ready_ns`.
+
+Under the lockstep clock (`latency` given: the stage's pipeline.latency.LatencyModel) the service is
+virtual: every backend is called inline (its wall time does not matter), the answer is held until
+start + L, L drawn per request (keyed by the request's episode and id, by its kind, with a cost per
+`choose` candidate; `measured`: the call's wall time, or the stand-in's own emulated latency), and
+at most `concurrency` requests are in flight in virtual time: no thread decides anything.
 """
 
 from __future__ import annotations
 
 import logging
+import time
 from collections import Counter, deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -33,6 +41,7 @@ class Flight:
     future: Future | None = None
     result: Result | None = None
     failure: BaseException | None = None
+    ready_ns: int = 0  # lockstep: not collected before this virtual time
 
     def finished(self) -> bool:
         return self.future is None or self.future.done()
@@ -87,8 +96,11 @@ def _pct(v: list[float], q: float) -> float | None:
 
 
 class VlmService:
-    def __init__(self, backend: Backend, log: logging.Logger | None = None):
+    def __init__(self, backend: Backend, log: logging.Logger | None = None, latency: Any = None,
+                 episode_key: Any = None):
         self.backend = backend
+        self.latency = latency  # lockstep: the model of each request's latency (None: threads, the wall clock)
+        self.episode_key = episode_key or (lambda index: index)  # an episode index -> its key for draws
         self.log = log or logging.getLogger("rtnav.vlm")
         self.queue = RequestQueue()
         self.flights: list[Flight] = []
@@ -97,7 +109,8 @@ class VlmService:
         self.stats = Stats()
         self.truth: TruthMeta | None = None
         self._logged: Counter = Counter()
-        self._pool = None if backend.inline else ThreadPoolExecutor(max(1, backend.concurrency), "vlm")
+        self._pool = (None if backend.inline or latency is not None
+                      else ThreadPoolExecutor(max(1, backend.concurrency), "vlm"))
 
     # ---- the clockwork ---------------------------------------------------------------------------
     def tick(self, now_ns: int, new: list[Pending] = (), truth: TruthMeta | None = None) -> None:
@@ -132,8 +145,8 @@ class VlmService:
                 f.result = f.future.result()
             except BaseException as exc:
                 f.failure = exc
-        if f.result is not None and f.result.ready_ns > now_ns:
-            return  # held: the emulated latency has not passed yet
+        if f.ready_ns > now_ns or (f.result is not None and f.result.ready_ns > now_ns):
+            return  # held: the emulated (lockstep: the drawn) latency has not passed yet
         self.flights.remove(f)
         if f.result is not None:
             self.answers.append(Outgoing(f.pending, f.result, None))
@@ -147,11 +160,15 @@ class VlmService:
             self.notices.append(Outgoing(f.pending, None, "backend", f"{type(f.failure).__name__}: {f.failure}"))
 
     def _start(self, now_ns: int) -> None:
-        while self.queue and (self.backend.inline or len(self.flights) < max(1, self.backend.concurrency)):
+        virtual = self.latency is not None
+        limit = max(1, self.backend.concurrency)
+        while self.queue and ((self.backend.inline and not virtual) or len(self.flights) < limit):
             p = self.queue.pop_next()
-            job = Job(p.request, p.stamp_ns, self.truth)
+            job = Job(p.request, p.stamp_ns, self.truth, now_ns=(lambda t=now_ns: t) if virtual else time.monotonic_ns)
             f = Flight(p, job)
-            if self.backend.inline:
+            if virtual:
+                self._answer_virtual(f, now_ns)
+            elif self.backend.inline:
                 try:
                     f.result = self.backend.answer(job)
                 except BaseException as exc:
@@ -161,6 +178,22 @@ class VlmService:
             self.flights.append(f)
             if f.finished():
                 self._collect(f, now_ns)
+
+    def _answer_virtual(self, f: Flight, now_ns: int) -> None:
+        """Lockstep: the answer computed now, held until now + L (the request's drawn latency)."""
+        r = f.pending.request
+        w0 = time.monotonic_ns()
+        try:
+            f.result = self.backend.answer(f.job)
+        except BaseException as exc:
+            f.failure = exc
+        wall = time.monotonic_ns() - w0
+        own = f.result.ready_ns - now_ns if f.result is not None and f.result.ready_ns else wall
+        lat = self.latency.draw_ns(max(0, own), self.episode_key(r.index), r.id, kind=r.kind,
+                                   candidates=len(r.candidates) if r.kind == "choose" else 0)
+        f.ready_ns = now_ns + lat  # a failure too is known only when its latency has passed
+        if f.result is not None:
+            f.result.ready_ns = 0
 
     def _pendings(self) -> list[Pending]:
         return [*self.queue.waiting, *(f.pending for f in self.flights)]

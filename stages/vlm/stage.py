@@ -23,8 +23,6 @@ Figures, all from the service's `Stats` (the one count of the VLM's work):
 
 from __future__ import annotations
 
-import time
-
 from pydantic import BaseModel, Field
 
 from pipeline.choice import Choice
@@ -50,6 +48,7 @@ COLUMNS = [Column("vlm_backend", "vlm"), Column("vlm_answered", "answers"), Colu
 
 class VlmStage(Stage):
     Params = VlmParams
+    own_latency = True  # lockstep: a step commits at once; each request's latency is drawn (the service)
 
     reads = {"requests": m.VLM_REQUESTS, "truth": m.TRUTH.optional()}
     writes = {"answers": m.VLM_ANSWERS}
@@ -63,8 +62,9 @@ class VlmStage(Stage):
         if self.p.backend.stand_in:
             ctx.log.warning("vlm backend %r is a STAND-IN: it answers from the simulator's ground truth",
                             self.p.backend.name)
-        self.service = VlmService(self.p.backend.build(threads=max(1, ctx.threads)), ctx.log)
-        self._last_results = 0.0
+        self.service = VlmService(self.p.backend.build(threads=max(1, ctx.threads)), ctx.log,
+                                  latency=ctx.latency if ctx.lockstep else None)
+        self._last_results: int | None = None  # results go out on the first step, then every results_every_s
         self.episode: int | None = None  # the newest episode seen in a request or the truth
         self.seen: list[int] = []  # every episode seen, in order
         self.reported: dict[int, int] = {}  # episode -> answers counted when its row was written
@@ -77,7 +77,7 @@ class VlmStage(Stage):
             self._see(index)
         self.service.tick(now, [Pending(r.meta, r.write_ns) for r in reqs], truth.meta if truth else None)
         answer = self.service.pop_answer(self.ctx.now_ns())
-        if time.monotonic() - self._last_results >= self.p.results_every_s:
+        if self._last_results is None or self.ctx.now_ns() - self._last_results >= self.p.results_every_s * 1e9:
             self.write_results()
         return {"answers": Out({}, answer)} if answer is not None else None
 
@@ -106,7 +106,7 @@ class VlmStage(Stage):
             self.ctx.write_record("episodes", index, {**e, "vlm_expired": e["vlm_errors"].get("expired", 0)})
 
     def write_results(self) -> None:
-        self._last_results = time.monotonic()
+        self._last_results = self.ctx.now_ns()
         s = self.service.stats
         b = self.p.backend
         fields = {"vlm_backend": b.name + (" (stand-in)" if b.stand_in else ""),

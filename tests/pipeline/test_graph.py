@@ -54,7 +54,7 @@ CASES: list[tuple[str, Callable[[dict[str, Any]], Any], str]] = [
     ("unknown top key", lambda d: set_in(d, "clok", "real"), "clok: unknown key"),
     ("wrong type", lambda d: set_in(d, "stages.camera.rate_hz", "fast"), "stages.camera.rate_hz: Input should be a valid"),
     ("negative rate", lambda d: set_in(d, "stages.camera.rate_hz", -1), "stages.camera.rate_hz: Input should be greater than 0"),
-    ("bad clock", lambda d: set_in(d, "clock", "fast"), "clock: Input should be 'real' or 'sync'"),
+    ("bad clock", lambda d: set_in(d, "clock", "fast"), "clock: Input should be 'real', 'sync' or 'lockstep'"),
     ("missing budget", lambda d: d["stages"]["camera"].pop("budget_ms") and d, "stages.camera.budget_ms: required"),
     ("rate and trigger", lambda d: set_in(d, "stages.relay.rate_hz", 5), "stages.relay: give exactly one of rate_hz"),
     ("unknown channel", lambda d: set_in(d, "stages.relay.reads", {"in": "nowhere"}),

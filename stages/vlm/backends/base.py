@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import ClassVar, Literal
 
@@ -36,13 +37,14 @@ class Job:
     truth: TruthMeta | None = None
     image: np.ndarray | None = None  # RGB uint8; the request ring carries none today
     cancelled: threading.Event = field(default_factory=threading.Event)
+    now_ns: Callable[[], int] = time.monotonic_ns  # the run's clock (lockstep: the request's virtual start)
 
     def check(self) -> None:
         if self.cancelled.is_set():
             raise Cancelled()
 
     def seconds_left(self) -> float:
-        return (self.request.deadline_ns - time.monotonic_ns()) / 1e9
+        return (self.request.deadline_ns - self.now_ns()) / 1e9
 
 
 @dataclass

@@ -1,0 +1,219 @@
+"""`python -m pipeline run GRAPH --clock lockstep`: the run folder of a lockstep run.
+
+It writes what a supervised run writes (graph.yaml, run.json, summary.json, profile.json,
+trace.json, episodes.jsonl and the stages' own files) plus `lockstep.json`: the seed, each stage's
+latency model, a digest chain per stage over everything it published, virtual and wall seconds
+and the real-time factor. `trace.json` holds the spans on the virtual timeline (episodes back to
+back) with each step's wall time in its args.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from pipeline.checks import Resolved, resolve_graph
+from pipeline.context import make_context, set_up
+from pipeline.errors import UserError
+from pipeline.graph import Graph
+from pipeline.latency import Empirical, LatencyModel, LatencySpec
+from pipeline.lockstep import ORIGIN_NS, EpisodeSource, Segment, StageRecord, VirtualClock, empty_spans
+from pipeline.profile import chrome_trace, stage_profile
+from pipeline.progress import ProgressLine
+from pipeline.results import merge_records, merge_results
+from pipeline.runfolder import run_id_for, write_json
+from pipeline.stage import Stage
+from shm import sweep_stale
+
+PROGRESS_EVERY_S = 0.5
+
+
+def latency_models(graph: Graph, impls: dict[str, Resolved], latency_from: str | None) -> dict[str, LatencyModel]:
+    """Each stage's model: its own `latency:`, else the class's `lockstep_latency_ms` (the sim: 0), else with
+    `--latency-from RUN` that run's step times of the stage, else its measured wall time."""
+    models = {}
+    for name, d in graph.stages.items():
+        spec = d.latency
+        cls = impls[name].cls
+        if spec is None and cls.lockstep_latency_ms is not None:
+            spec = LatencySpec(fixed_ms=cls.lockstep_latency_ms)
+        if spec is None and latency_from is not None and not cls.own_latency:
+            spec = LatencySpec(empirical=Empirical(run=latency_from))
+        models[name] = LatencyModel(spec, name, graph.seed)
+    return models
+
+
+def merge_docs(docs: list[dict[str, Any]]) -> dict[str, Any]:
+    """One stage's results over episodes (each episode had its own instance): counts summed, mappings merged
+    key by key, equal values kept; a figure that differs and cannot be summed (a percentile) becomes None
+    (its per-episode values are in episodes.jsonl)."""
+    def merge(a: Any, b: Any) -> Any:
+        if isinstance(a, bool) or isinstance(b, bool):
+            return a if a == b else None
+        if isinstance(a, int) and isinstance(b, int):
+            return a + b
+        if isinstance(a, dict) and isinstance(b, dict):
+            return {k: merge(a[k], b[k]) if k in a and k in b else a.get(k, b.get(k)) for k in {**a, **b}}
+        return a if a == b else None
+
+    out = dict(docs[0])
+    for d in docs[1:]:
+        out["fields"] = merge(out.get("fields", {}), d.get("fields", {}))
+        out["warnings"] = [*out.get("warnings", []), *(w for w in d.get("warnings", []) if w not in out["warnings"])]
+    return out
+
+
+class LockstepRun:
+    def __init__(self, graph: Graph, graph_file: str, run_dir: Path, progress: ProgressLine | None = None,
+                 latency_from: str | None = None, duration_s: float | None = None):
+        self.graph, self.impls = resolve_graph(graph, graph_file)
+        self.graph_file = graph_file
+        self.run_dir = run_dir
+        self.run_id = run_id_for(run_dir)
+        self.progress = progress
+        self.latency_from = latency_from
+        self.duration_ns = None if duration_s is None else int(duration_s * 1e9)
+        check_lockstep(self.impls, graph_file)
+        self.models = latency_models(self.graph, self.impls, latency_from)
+        self.records = {n: StageRecord() for n in self.graph.stages}
+        self.docs: dict[str, list[dict[str, Any]]] = {n: [] for n in self.graph.stages}
+        self.drops = dict.fromkeys(self.graph.stages, 0)
+        self.stop_reason: str | None = None
+        self.episodes: list[dict[str, Any]] = []  # per episode: its key, virtual and wall seconds
+        self.src_name: str | None = None
+        self.src: Stage | None = None
+        self.offset_ns = ORIGIN_NS  # where the next episode starts on the run's timeline
+        self.virtual_ns = 0
+        self.loop_wall_s = 0.0
+        self._progress_at = 0.0
+
+    def _source(self) -> tuple[str | None, Stage | None]:
+        """The stage that owns the episodes, set up once (None: the graph has none: one segment)."""
+        for name, r in self.impls.items():
+            if all(hasattr(r.cls, m) for m in ("episode_count", "start_episode", "episode_running")):
+                ctx = make_context(self.graph, name, r, self.run_id, self.run_dir)
+                ctx.clock_ns = VirtualClock()
+                ctx.latency = self.models[name]
+                return name, set_up(r, ctx)
+        return None, None
+
+    def run(self) -> dict[str, Any]:
+        sweep_stale()
+        (self.run_dir / "graph.yaml").write_text(yaml.safe_dump(self.graph.model_dump(mode="json"), sort_keys=False))
+        write_json(self.run_dir / "run.json", {"run": self.run_id, "supervisor_pid": os.getpid(),
+                                               "graph": self.graph_file, "clock": "lockstep", "started": time.time()})
+        wall0 = time.monotonic()
+        self.src_name, self.src = self._source()
+        setup_s = time.monotonic() - wall0
+        count = self.src.episode_count() if isinstance(self.src, EpisodeSource) else 1
+        try:
+            for i in range(count):
+                why, finished = self._episode(i)
+                if why == "duration":
+                    self.stop_reason = "duration"
+                    break
+                if finished and (self.src is None or i == count - 1):
+                    self.stop_reason = f"finished: {finished}"
+                elif why == "idle" and self.src is None:
+                    self.stop_reason = "nothing left to happen"
+            self.stop_reason = self.stop_reason or f"{len(self.episodes)} episodes done"
+        except KeyboardInterrupt:
+            self.stop_reason = "SIGINT"
+        finally:
+            if self.src is not None:
+                self.src.teardown()
+        return self._write(time.monotonic() - wall0, setup_s)
+
+    def _episode(self, i: int) -> tuple[str, str | None]:
+        """Run the i-th episode (or the one segment of a graph without episodes) to its end."""
+        src = self.src
+        kept = {self.src_name: src} if self.src_name is not None and src is not None else {}
+        seg = Segment(self.graph, self.impls, f"{self.run_id}-e{i}", self.run_dir, kept, self.models)
+        try:
+            key = src.start_episode(i) if isinstance(src, EpisodeSource) else 0
+            sched = seg.schedule(self.records, self.offset_ns, key)
+            until = None if self.duration_ns is None else ORIGIN_NS + self.duration_ns - self.virtual_ns
+            t0 = time.monotonic()
+
+            def done() -> bool:
+                if self.progress is not None and time.monotonic() - self._progress_at > PROGRESS_EVERY_S:
+                    self._progress_at = time.monotonic()
+                    self.progress.poll(self._progress_at)
+                ended = isinstance(src, EpisodeSource) and not src.episode_running()
+                return ended or any(ln.runner.stage.ctx.finished for ln in seg.lanes)
+
+            why = sched.run(done, until)
+            sched.drain()
+            wall = time.monotonic() - t0
+            self.loop_wall_s += wall
+            span = sched.now - ORIGIN_NS
+            self.virtual_ns += span
+            self.episodes.append({"episode": key, "virtual_s": round(span / 1e9, 6), "wall_s": round(wall, 3)})
+            self.offset_ns += span + 10**6  # the next episode starts 1 ms later on the run's timeline
+            for ln in seg.lanes:
+                self.drops[ln.name] += ln.runner.reader_drops()
+            finished = next((ln.runner.stage.ctx.finished for ln in seg.lanes if ln.runner.stage.ctx.finished), None)
+        finally:
+            fresh = dict(seg.fresh)
+            seg.close()  # the fresh stages' teardown writes their last results
+        for name, stage in fresh.items():
+            if stage.ctx.results is not None:
+                self.docs[name].append(stage.ctx.results)
+        return why, finished
+
+    def _write(self, wall_s: float, setup_s: float) -> dict[str, Any]:
+        virtual_ns, loop_wall_s = self.virtual_ns, self.loop_wall_s
+        for name, docs in self.docs.items():
+            if len(docs) > 1:
+                write_json(self.run_dir / "results" / f"{name}.json", merge_docs(docs))
+        spans = {n: np.asarray(r.spans, np.int64) if r.spans else empty_spans() for n, r in self.records.items()}
+        profile = {"stages": {n: stage_profile(spans[n], d.rate_hz, {"drops": self.drops[n]}, 0)
+                              for n, d in self.graph.stages.items()}}
+        for n, p in profile["stages"].items():
+            p["impl"] = self.graph.stages[n].impl
+            p["swaps"], p["ended"], p["trace_drops"] = [], None, 0
+            total = p["steps"] + p["missed_ticks"]
+            p["missed_ticks_pct"] = round(100 * p["missed_ticks"] / total, 3) if p["target_hz"] and total else None
+            walls = np.asarray(self.records[n].wall_ns, float) / 1e6
+            p["wall_ms"] = ({"p50": round(float(np.median(walls)), 3), "p95": round(float(np.percentile(walls, 95)), 3)}
+                            if walls.size else {"p50": None, "p95": None})
+            p["latency_model"] = self.models[n].spec.model_name
+        write_json(self.run_dir / "profile.json", profile)
+        trace = chrome_trace(spans, ORIGIN_NS)
+        walls = {n: iter(r.wall_ns) for n, r in self.records.items()}
+        names = {e["tid"]: e["args"]["name"] for e in trace["traceEvents"] if e.get("name") == "thread_name"}
+        for e in trace["traceEvents"]:
+            if e.get("ph") == "X":
+                e["args"]["wall_ms"] = round(next(walls[names[e["tid"]]]) / 1e6, 3)
+        write_json(self.run_dir / "trace.json", trace)
+        virtual_s = virtual_ns / 1e9
+        write_json(self.run_dir / "lockstep.json", {
+            "seed": self.graph.seed, "latency_from": self.latency_from,
+            "latency": {n: m.describe() for n, m in self.models.items()},
+            "digests": {n: {"messages": r.messages, "sha256": r.digest} for n, r in self.records.items()},
+            "episodes": self.episodes, "virtual_s": round(virtual_s, 6), "wall_s": round(wall_s, 3),
+            "setup_wall_s": round(setup_s, 3), "loop_wall_s": round(loop_wall_s, 3),
+            "real_time_factor": round(virtual_s / wall_s, 3) if wall_s > 0 else None})
+        merge_records(self.run_dir)
+        summary = {**merge_results(self.run_dir), "graph": self.graph_file, "mode": "lockstep",
+                   "duration_s": round(wall_s, 3), "virtual_s": round(virtual_s, 3),
+                   "real_time_factor": round(virtual_s / wall_s, 3) if wall_s > 0 else None,
+                   "startup_s": round(setup_s, 3), "stop_reason": self.stop_reason, "user_error": None,
+                   "gave_up": None, "supervisor_cpu_pct": None,
+                   "stages": {n: {"impl": d.impl, "restarts": 0, "ended": None} for n, d in self.graph.stages.items()}}
+        write_json(self.run_dir / "summary.json", summary)
+        return summary
+
+
+def check_lockstep(impls: dict[str, Resolved], file: str) -> None:
+    """Refuse a stage that reads the wall clock (a camera, a ROS bridge): it cannot run in virtual time."""
+    for name, r in impls.items():
+        why = r.cls.wall_clock_only
+        if why:
+            raise UserError(f"{file}: stages.{name}: {r.cls.__module__}:{r.cls.__name__} cannot run in lockstep "
+                            f"({why})")
