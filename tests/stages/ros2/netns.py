@@ -11,8 +11,9 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).parents[3]
-ISOLATED_ENV = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "17", "RMW_IMPLEMENTATION":
-                "rmw_fastrtps_cpp"}
+# UDP on loopback only: Fast DDS's shared-memory transport would leave its port files in /dev/shm
+ISOLATED_ENV = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "17",
+                "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp", "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
 
 
 def isolated_command(argv: list[str]) -> list[str]:
