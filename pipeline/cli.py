@@ -14,6 +14,7 @@ from pathlib import Path
 from pipeline.checks import resolve_graph
 from pipeline.control import request
 from pipeline.errors import UserError
+from pipeline.evaluation.cli import add_commands
 from pipeline.graph import Graph, load_graph
 from pipeline.impl import ImplError, resolve_impl
 from pipeline.profile import format_table
@@ -192,6 +193,7 @@ def build_parser() -> Parser:
     f = sub.add_parser("profile", help="profile table and plots of a run folder")
     f.add_argument("run", nargs="?")
     f.set_defaults(fn=cmd_profile)
+    add_commands(sub)  # eval, report
     return p
 
 

@@ -1,0 +1,144 @@
+"""`python -m pipeline eval` and `python -m pipeline report`: their arguments and what they do.
+
+    python -m pipeline eval --agent NAME[:MODES]=GRAPH [--agent ...] --episodes FILE [--modes sync,real]
+        [--clock lockstep|wall] [--first K] [--limit N] [--seed S] [--set FIELD=VALUE ...] [--out DIR]
+        [--workers N] [--chunk K]
+    python -m pipeline report DIR [DIR ...] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from pipeline.errors import UserError
+
+DEFAULT_OUT = "runs/eval"
+
+
+def lockstep_available() -> bool:
+    """Whether this runtime's `pipeline run --clock` takes `lockstep` (the lockstep issue)."""
+    from pipeline.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    clock = next(a for a in sub.choices["run"]._actions if "--clock" in a.option_strings)
+    return "lockstep" in (clock.choices or ())
+
+
+def add_commands(sub: Any) -> None:
+    """Register `eval` and `report` on the CLI's subparsers."""
+    e = sub.add_parser("eval", help="run agents over episodes in sync and real mode; table.json, report.md")
+    e.add_argument("--agent", action="append", required=True, metavar="NAME[:MODES]=GRAPH",
+                   help="an agent and its graph file (repeatable); NAME:real=GRAPH: only in real mode (printed "
+                        "'-' in sync)")
+    e.add_argument("--episodes", required=True, help="the episode file")
+    e.add_argument("--modes", default="sync,real", help="sync, real or both (default sync,real)")
+    e.add_argument("--clock", choices=["lockstep", "wall"], default=None,
+                   help="real mode's clock: lockstep (virtual time; the default where the runtime has it) or wall")
+    e.add_argument("--first", type=int, help="start at this episode of the file (0-based)")
+    e.add_argument("--limit", type=int, help="at most this many episodes")
+    e.add_argument("--seed", type=int, help="set on every seed param of the graphs (stand-ins' noise); the "
+                                            "bootstrap's too (default: the graphs' own seeds, bootstrap 0)")
+    e.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override a field of every agent's graph (repeatable)")
+    e.add_argument("--out", default=DEFAULT_OUT, help=f"the eval folder (default {DEFAULT_OUT}); a rerun into it "
+                                                      "resumes")
+    e.add_argument("--workers", type=int, default=1, help="episodes at once (sync and lockstep; real on the "
+                                                          "wall clock runs one at a time)")
+    e.add_argument("--chunk", type=int, default=1, help="episodes per `pipeline run` (default 1: a run's setup "
+                                                        "is paid per episode, a resume loses nothing)")
+    e.set_defaults(fn=cmd_eval)
+    r = sub.add_parser("report", help="rebuild table.json, report.md and the plots from eval folders")
+    r.add_argument("dirs", nargs="+", metavar="DIR")
+    r.add_argument("--out", help="where to write (default: DIR when there is one; required for several)")
+    r.add_argument("--seed", type=int, default=None, help="the bootstrap's seed (default: the eval's)")
+    r.set_defaults(fn=cmd_report)
+
+
+def _check_counts(args: argparse.Namespace) -> None:
+    for flag, low in (("first", 0), ("limit", 1), ("workers", 1), ("chunk", 1)):
+        v = getattr(args, flag)
+        if v is not None and v < low:
+            raise UserError(f"--{flag} {v}: expected at least {low}")
+    if not Path(args.episodes).is_file():
+        raise UserError(f"--episodes {args.episodes}: no such file")
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from pipeline.evaluation.execute import run_plan
+    from pipeline.evaluation.plan import parse_agent, parse_modes, plan_cell
+    from pipeline.evaluation.provenance import provenance
+    from pipeline.evaluation.records import read_json_or_none
+    from pipeline.evaluation.report import write_report
+    from pipeline.runfolder import write_json
+
+    _check_counts(args)
+    has_lockstep = lockstep_available()
+    clock = args.clock or ("lockstep" if has_lockstep else "wall")
+    if clock == "lockstep" and not has_lockstep:
+        raise UserError("--clock lockstep: this runtime has no lockstep clock yet (use --clock wall)")
+    agents = [parse_agent(a) for a in args.agent]
+    dup = next((a.name for i, a in enumerate(agents) if a.name in [b.name for b in agents[:i]]), None)
+    if dup:
+        raise UserError(f"--agent {dup}: named twice")
+    modes = parse_modes(args.modes)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out}: exists and is not a folder")
+    from pipeline.evaluation.plan import read_refs
+
+    refs = read_refs(args.episodes)
+    cells = [plan_cell(a, m, clock, args.episodes, args.set, args.seed, args.first, args.limit, out, refs)
+             for a in agents for m in modes if a.modes is None or m in a.modes]
+    if not cells:
+        raise UserError(f"--modes {args.modes}: no agent has any of these modes")
+    if args.workers > 1 and clock == "wall" and "real" in modes:
+        print(f"note: --workers {args.workers} applies to sync runs; real mode on the wall clock runs one episode "
+              "at a time (episodes sharing the CPUs would slow each other's world)")
+    out.mkdir(parents=True, exist_ok=True)
+    old = read_json_or_none(out / "eval.json") or {}
+    meta = {"command": ["python", "-m", "pipeline", *sys.argv[1:]] if sys.argv[0].endswith("__main__.py")
+            else sys.argv, "episodes_file": args.episodes, "modes": list(modes), "clock": clock,
+            "seed": args.seed, "started": time.time(), **provenance(),
+            "agents": {**old.get("agents", {}), **{a.name: {"graph": a.graph, "modes": list(a.modes or modes),
+                                                            "graph_hash": {c.mode: c.graph_hash for c in cells
+                                                                           if c.agent == a.name}}
+                                                   for a in agents}}}
+    write_json(out / "eval.json", meta)
+    for c in cells:
+        print(f"{c.agent} {c.mode}: {len(c.episodes)} episodes, {c.graph} --clock {c.clock}, graph hash "
+              f"{c.graph_hash}", flush=True)
+    try:
+        failed = run_plan(cells, args.workers, args.chunk, lambda s: print(s, flush=True))
+    except KeyboardInterrupt:
+        print(f"interrupted: rerun the same command to complete {out} (finished episodes are kept)",
+              file=sys.stderr)
+        return 130
+    paths = write_report([out], out, args.seed if args.seed is not None else 0)
+    print(f"table: {paths['table']}\nreport: {paths['report']}")
+    if failed:
+        print(f"error: {len(failed)} runs did not finish (see their .log); rerun to retry them", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from pipeline.evaluation.records import read_json_or_none
+    from pipeline.evaluation.report import write_report
+
+    dirs = [Path(d) for d in args.dirs]
+    for d in dirs:
+        if not d.is_dir():
+            raise UserError(f"report: {d}: no such folder")
+    if args.out is None and len(dirs) > 1:
+        raise UserError("report: several folders: give --out FOLDER for the report of them side by side")
+    out = Path(args.out) if args.out else dirs[0]
+    seed = args.seed
+    if seed is None:
+        seed = (read_json_or_none(dirs[0] / "eval.json") or {}).get("seed") or 0
+    paths = write_report(dirs, out, seed)
+    print(f"table: {paths['table']}\nreport: {paths['report']}")
+    return 0
