@@ -1,8 +1,9 @@
 """table.json: the eval's figures with 95% intervals.
 
     agents.NAME.MODE       episodes, success_rate (Wilson), the means (bootstrap): spl, dtg, sct,
-                           sct_turn_aware, detection_fps, detections_per_action, idle_s, drive_s,
-                           turn_s, completion_s, blind_gap_p95_ms; null for a mode the agent has not
+                           sct_turn_aware, detection_fps (detector frames / completion_s),
+                           detections_per_action, idle_s, drive_s, turn_s, completion_s,
+                           blind_gap_p95_ms; null for a mode the agent has not
     agents.NAME.real_minus_sync   sr_diff, spl_diff, dtg_diff on the episodes both modes finished
     pairs.A/B.MODE         A against B on the episodes both finished: sr_diff, spl_diff (A - B),
                            sct_ratio, detection_fps_ratio (A / B), paired bootstrap
@@ -38,6 +39,16 @@ def _per_action(row: Row) -> float | None:
     return None
 
 
+def _frames_per_second(row: Row) -> float | None:
+    """Detector frames per second of the episode's own time (completion_s: sim time in sync, the clock's
+    in real). Not the detect stage's `detection_fps`: that is over the frames' stamps, which are the
+    wall clock's even in sync, where the world waits and an episode's seconds are sim seconds."""
+    frames, t = row.get("detector_frames"), row.get("completion_s")
+    if isinstance(frames, (int, float)) and isinstance(t, (int, float)) and t > 0:
+        return frames / t
+    return None
+
+
 def _success(row: Row) -> float:
     return 1.0 if row.get("success") else 0.0
 
@@ -45,7 +56,7 @@ def _success(row: Row) -> float:
 # table name -> how to read it from an episode row
 MEANS: dict[str, Callable[[Row], float | None]] = {
     "spl": _field("spl"), "dtg": _field("dtg_m"), "sct": _field("sct"), "sct_turn_aware": _field("sct_turn_aware"),
-    "detection_fps": _field("detection_fps"), "detections_per_action": _per_action,
+    "detection_fps": _frames_per_second, "detections_per_action": _per_action,
     "idle_s": _field("idle_s"), "drive_s": _field("drive_s"), "turn_s": _field("turn_s"),
     "completion_s": _field("completion_s"), "blind_gap_p95_ms": _field("detector_blind_gap_p95_ms"),
 }

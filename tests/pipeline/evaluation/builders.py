@@ -60,8 +60,9 @@ def row(i: int, success: bool, sct: float = 0.0, spl: float = 0.0, fps: float | 
     r = {"episode_id": f"0-{i}", "scene_id": scene, "object_category": category, "success": success, "spl": spl,
          "dtg_m": 0.05 if success else 2.0, "sct": sct, "sct_turn_aware": sct * 0.9, "completion_s": completion_s,
          "idle_s": 10.0, "drive_s": 60.0, "turn_s": 30.0, "end_reason": "stop: found" if success else "timeout",
-         "detector_frames": 100, **extra}
-    if fps is not None:
+         **extra}
+    if fps is not None:  # as the detect stage reports it (frames over its stamps' span: about completion_s)
+        r["detector_frames"] = round(fps * completion_s)
         r["detection_fps"] = fps
         r["detector_blind_gap_p95_ms"] = 1000.0 / fps
     return r
