@@ -228,22 +228,31 @@ def run_cell(state: CellState, workers: int, out: TextIO, live: bool) -> list[Pe
 
 
 def _stop(running: list[Pending]) -> None:
-    for p in running:
-        if p.proc is not None and p.proc.poll() is None:
+    """One SIGINT to each running run, then wait for it to write what it measured (a second Ctrl-C
+    is ignored meanwhile: it would leave runs behind); after STOP_WAIT_S its process group is killed."""
+    live = [p for p in running if p.proc is not None and p.proc.poll() is None]
+    if live:
+        print(f"stopping {len(live)} runs (each writes what it measured)...", file=sys.stderr, flush=True)
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        for p in live:
+            assert p.proc is not None
             os.kill(p.proc.pid, signal.SIGINT)
-    deadline = time.monotonic() + STOP_WAIT_S
-    for p in running:
-        assert p.proc is not None
-        try:
-            rc = p.proc.wait(max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            os.killpg(p.proc.pid, signal.SIGKILL)
-            rc = p.proc.wait()
-        _finish(p, rc, stopped=True)
+        deadline = time.monotonic() + STOP_WAIT_S
+        for p in running:
+            assert p.proc is not None
+            try:
+                rc = p.proc.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.killpg(p.proc.pid, signal.SIGKILL)
+                rc = p.proc.wait()
+            _finish(p, rc, stopped=True)
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 def run_plan(cells: list[Cell], workers: int, chunk: int, say: Say, out: TextIO = sys.stderr,
-             live: bool | None = None, parallel_real: bool = False) -> list[Pending]:
+             live: bool | None = None) -> list[Pending]:
     """Resume and run every cell in order; returns the runs that failed."""
     live = out.isatty() if live is None else live
     failed: list[Pending] = []
@@ -258,7 +267,7 @@ def run_plan(cells: list[Cell], workers: int, chunk: int, say: Say, out: TextIO 
                 f"{cell.graph_hash}, seed {cell.seed}): skipped")
         if not state.pending:
             continue
-        n = workers if cell.clock != "real" or parallel_real else 1
+        n = workers if cell.clock != "real" else 1  # wall-clock real runs alone: they share the CPUs
         failed += run_cell(state, n, out, live)
     for p in failed:
         say(f"{p.cell.agent} {p.cell.mode}: run {p.run_dir} failed (exit {p.rc}): "

@@ -148,8 +148,9 @@ def render(t: dict[str, Any], figs: dict[str, Any], metas: list[dict[str, Any]],
              "![time breakdown](time_breakdown.png)", "",
              "## Detection", "",
              "Frames the detector processed per second of the episode's own time (`detector_frames` / "
-             "`completion_s`: sim seconds in sync, the clock's in real), per discrete action (needs the sim's `actions` in the episode row: \"-\" where "
-             "it is not recorded), and the p95 of the detector's blind gap (ms between distinct frames).", "",
+             "`completion_s`: sim seconds in sync, the clock's in real), per discrete action (needs the sim's "
+             "`actions` in the episode row: \"-\" where it is not recorded), and the p95 of the detector's "
+             "blind gap (ms between distinct frames).", "",
              *per_cell_table(t, [("detection_fps", "frames/s", 1, 2), ("detections_per_action", "frames/action", 1, 2),
                                  ("blind_gap_p95_ms", "blind gap p95 ms", 1, 0)]), "",
              "![blind gaps](blind_gaps.png)", "",

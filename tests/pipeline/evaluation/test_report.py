@@ -27,7 +27,7 @@ def test_report_from_folders(tmp_path: Path) -> None:
     t = json.loads(paths["table"].read_text())
     assert t["agents"]["rtnav"]["sync"] is None and t["agents"]["seq"]["real"]["episodes"] == 3
     md = paths["report"].read_text()
-    table_one = [s for s in md.splitlines() if s.startswith("| rtnav |")][0].split(" | ")
+    table_one = next(s for s in md.splitlines() if s.startswith("| rtnav |")).split(" | ")
     assert table_one[1] == "-/4" and table_one[2] == "-"  # no sync row for the real-only agent
     assert table_one[3].startswith("75.0 (")  # SR real in percent with its interval
     assert "| rtnav/seq | real | 3 |" in md
