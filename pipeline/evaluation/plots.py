@@ -59,7 +59,9 @@ def plot_sr_budget(data: dict[str, Any], path: Path) -> None:
     """SR against the time budget: the episodes that succeeded within each budget."""
     fig, ax = plt.subplots(figsize=(7, 4))
     for name, sr in data["sr"].items():
-        ax.plot(data["budgets_s"], sr, label=name, linestyle="--" if name.endswith(" sync") else "-")
+        if None not in sr:  # None: no episode finished
+            ax.plot(data["budgets_s"], sr, label=name, linestyle="--" if name.endswith(" sync") else "-",
+                    drawstyle="steps-post")
     ax.set_xlabel("time budget (s: sim time in sync, the clock's in real)")
     ax.set_ylabel("success rate")
     ax.set_ylim(0, 1)

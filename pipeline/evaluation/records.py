@@ -141,6 +141,6 @@ def read_eval(out: Path) -> dict[str, dict[str, CellRecords | None]]:
         modes = list(dict.fromkeys([*modes_all, *found]))
         if not any((folder / m).glob("*.json") for m in found):
             continue  # not a cell folder
-        own = declared.get(name, {}).get("modes") or modes
+        own = declared.get(name, {}).get("modes") or found
         result[name] = {m: read_cell(folder / m, name, m) if m in own else None for m in modes}
     return result

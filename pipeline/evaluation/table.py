@@ -111,7 +111,9 @@ def build_table(cells: dict[str, dict[str, CellRecords | None]], seed: int,
         for m in cells[a]:
             ca, cb = cells[a].get(m), cells[b].get(m)
             if ca is not None and cb is not None:
-                by_mode[m] = paired(ca.rows, cb.rows, PAIR_STATS, seed, f"{a}/{b}/{m}")
+                p = paired(ca.rows, cb.rows, PAIR_STATS, seed, f"{a}/{b}/{m}")
+                if p["episodes"]:  # no episode in common: nothing to compare
+                    by_mode[m] = p
         if by_mode:
             pairs[f"{a}/{b}"] = by_mode
     return {**(meta or {}), "seed": seed, "confidence": 0.95, "bootstrap_resamples": RESAMPLES,

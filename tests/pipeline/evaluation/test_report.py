@@ -9,7 +9,7 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.evaluation.report import write_report
-from tests.pipeline.evaluation.builders import row, write_eval
+from tests.pipeline.evaluation.builders import cell, row, write_eval, write_run
 
 FIGURES = ("time_breakdown", "blind_gaps", "sr_budget", "per_category")
 
@@ -23,6 +23,7 @@ def _eval(out: Path) -> None:
 
 def test_report_from_folders(tmp_path: Path) -> None:
     _eval(tmp_path)
+    write_run(cell(tmp_path, "broken", "real"), "r0000", [], state="failed")  # every run failed: no episode
     paths = write_report([tmp_path], tmp_path, seed=0)
     t = json.loads(paths["table"].read_text())
     assert t["agents"]["rtnav"]["sync"] is None and t["agents"]["seq"]["real"]["episodes"] == 3
@@ -31,6 +32,7 @@ def test_report_from_folders(tmp_path: Path) -> None:
     assert table_one[1] == "-/4" and table_one[2] == "-"  # no sync row for the real-only agent
     assert table_one[3].startswith("75.0 (")  # SR real in percent with its interval
     assert "| rtnav/seq | real | 3 |" in md
+    assert "| broken | -/0 | - | - | - |" in md and "/broken |" not in md  # no pair without common episodes
     assert "commit abc1234, machine test machine" in md
     for name in FIGURES:
         assert (tmp_path / f"{name}.png").stat().st_size > 1000
