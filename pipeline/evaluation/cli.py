@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import UserError
+from pipeline.evaluation.plan import CLOCKS, AgentSpec, Cell
 
 DEFAULT_OUT = "runs/eval"
 
@@ -36,7 +37,7 @@ def add_commands(sub: Any) -> None:
                         "'-' in sync)")
     e.add_argument("--episodes", required=True, help="the episode file")
     e.add_argument("--modes", default="sync,real", help="sync, real or both (default sync,real)")
-    e.add_argument("--clock", choices=["lockstep", "wall"], default=None,
+    e.add_argument("--clock", choices=list(CLOCKS), default=None,
                    help="real mode's clock: lockstep (virtual time; the default where the runtime has it) or wall")
     e.add_argument("--first", type=int, help="start at this episode of the file (0-based)")
     e.add_argument("--limit", type=int, help="at most this many episodes")
@@ -69,9 +70,7 @@ def _check_counts(args: argparse.Namespace) -> None:
 
 def cmd_eval(args: argparse.Namespace) -> int:
     from pipeline.evaluation.execute import run_plan
-    from pipeline.evaluation.plan import parse_agent, parse_modes, plan_cell
-    from pipeline.evaluation.provenance import provenance
-    from pipeline.evaluation.records import read_json_or_none
+    from pipeline.evaluation.plan import parse_agent, parse_modes, plan_cell, read_refs
     from pipeline.evaluation.report import write_report
     from pipeline.runfolder import write_json
 
@@ -88,8 +87,6 @@ def cmd_eval(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a folder")
-    from pipeline.evaluation.plan import read_refs
-
     refs = read_refs(args.episodes)
     cells = [plan_cell(a, m, clock, args.episodes, args.set, args.seed, args.first, args.limit, out, refs)
              for a in agents for m in modes if a.modes is None or m in a.modes]
@@ -99,15 +96,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         print(f"note: --workers {args.workers} applies to sync runs; real mode on the wall clock runs one episode "
               "at a time (episodes sharing the CPUs would slow each other's world)")
     out.mkdir(parents=True, exist_ok=True)
-    old = read_json_or_none(out / "eval.json") or {}
-    meta = {"command": ["python", "-m", "pipeline", *sys.argv[1:]] if sys.argv[0].endswith("__main__.py")
-            else sys.argv, "episodes_file": args.episodes, "modes": list(modes), "clock": clock,
-            "seed": args.seed, "started": time.time(), **provenance(),
-            "agents": {**old.get("agents", {}), **{a.name: {"graph": a.graph, "modes": list(a.modes or modes),
-                                                            "graph_hash": {c.mode: c.graph_hash for c in cells
-                                                                           if c.agent == a.name}}
-                                                   for a in agents}}}
-    write_json(out / "eval.json", meta)
+    write_json(out / "eval.json", _eval_meta(args, out, agents, modes, clock, cells))
     for c in cells:
         print(f"{c.agent} {c.mode}: {len(c.episodes)} episodes, {c.graph} --clock {c.clock}, graph hash "
               f"{c.graph_hash}", flush=True)
@@ -123,6 +112,21 @@ def cmd_eval(args: argparse.Namespace) -> int:
         print(f"error: {len(failed)} runs did not finish (see their .log); rerun to retry them", file=sys.stderr)
         return 1
     return 0
+
+
+def _eval_meta(args: argparse.Namespace, out: Path, agents: list[AgentSpec], modes: tuple[str, ...], clock: str,
+               cells: list[Cell]) -> dict[str, Any]:
+    """eval.json: what ran, where, with what; the agents of earlier evals into the folder are kept."""
+    from pipeline.evaluation.provenance import provenance
+    from pipeline.evaluation.records import read_json_or_none
+
+    old = read_json_or_none(out / "eval.json") or {}
+    command = ["python", "-m", "pipeline", *sys.argv[1:]] if sys.argv[0].endswith("__main__.py") else sys.argv
+    declared = {a.name: {"graph": a.graph, "modes": list(a.modes or modes),
+                         "graph_hash": {c.mode: c.graph_hash for c in cells if c.agent == a.name}} for a in agents}
+    return {"command": command, "episodes_file": args.episodes, "modes": list(modes), "clock": clock,
+            "seed": args.seed, "started": time.time(), **provenance(),
+            "agents": {**old.get("agents", {}), **declared}}
 
 
 def cmd_report(args: argparse.Namespace) -> int:

@@ -44,6 +44,7 @@ class Pending:
     proc: subprocess.Popen | None = None
     log: TextIO | None = None
     rc: int | None = None
+    started: float | None = None
 
     @property
     def run_dir(self) -> Path:
@@ -63,7 +64,8 @@ class Pending:
 
     def write_marker(self, state: str, **extra: Any) -> None:
         write_json(self.marker_path, {**self.cell.marker(), "episodes": [e.episode_id for e in self.episodes],
-                                      "first": self.episodes[0].index, "state": state, **extra})
+                                      "first": self.episodes[0].index, "state": state, "command": self.command(),
+                                      "started": self.started, **extra})
 
 
 @dataclass
@@ -167,7 +169,8 @@ class CellProgress:
 
 
 def _start(p: Pending) -> None:
-    p.write_marker("running", command=p.command(), started=time.time())
+    p.started = time.time()
+    p.write_marker("running")
     p.log = open(p.cell.folder / f"{p.name}.log", "w")  # noqa: SIM115 (closed in _finish)
     p.proc = subprocess.Popen(p.command(), stdin=subprocess.DEVNULL, stdout=p.log, stderr=subprocess.STDOUT,
                               start_new_session=True)
