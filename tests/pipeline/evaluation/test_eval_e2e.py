@@ -1,6 +1,6 @@
 """One eval end to end under the real supervisor: RTNav with the stand-ins, one short real-mode
 episode on the wall clock, into table.json and report.md. Slow: the pipeline's setup alone took
-50 s on the 2-core VM under load (the whole test: see docs/evaluation.md)."""
+50 s on the 2-core VM under load; the whole test 149 s there (load average 10)."""
 
 from __future__ import annotations
 
