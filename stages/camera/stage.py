@@ -60,6 +60,7 @@ class CameraStage(Stage):
     """Writes `frames` (RGB, height x width) as the source delivers them."""
 
     Params = CameraParams
+    wall_clock_only = "a camera delivers frames on the wall clock"
     writes = {"frames": m.FRAMES}
 
     @classmethod

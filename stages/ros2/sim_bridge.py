@@ -50,6 +50,7 @@ class SimBridgeStage(Stage):
     """Reads the sim's `state` and `obs`; writes its `cmd` from what arrives on `cmd_vel` and `/rtnav/stop`."""
 
     Params = SimBridgeParams
+    wall_clock_only = "DDS delivers messages on the wall clock"
     reads = {"state": m.STATE, "obs": m.OBS}
     writes = {"cmd": m.CMD}
 

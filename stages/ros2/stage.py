@@ -103,6 +103,7 @@ class RobotBridgeStage(Stage):
     """Writes `state` and `obs` from the robot; reads `cmd` (and the optional `map`, `goal`, `path`)."""
 
     Params = RobotBridgeParams
+    wall_clock_only = "a robot and DDS run on the wall clock"
     reads = {"cmd": m.CMD, "map": m.MAP.optional(), "goal": m.GOAL.optional(), "path": m.PATH.optional()}
     writes = {"state": m.STATE, "obs": m.OBS}
 

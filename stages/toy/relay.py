@@ -86,7 +86,7 @@ class LatencyProbe(Stage):
     writes = {"latency": Port(arrays={"e2e_us": Array("float64", (1,))}, kind=None)}
 
     def step(self, inputs: Inputs) -> Outputs | None:
-        now = time.monotonic_ns()
+        now = self.ctx.now_ns()
         msg = _newest(inputs["in"])
         if msg is None or not isinstance(msg.meta, dict) or "origin_ns" not in msg.meta:
             return None

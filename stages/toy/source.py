@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from pipeline.ports import Port
@@ -36,6 +34,6 @@ class FrameSource(Stage):
                 words = first.reshape(-1).view(np.uint8)
                 words[:8] = np.frombuffer(np.uint64(self.count).tobytes(), np.uint8)
                 words[-8:] = words[:8]
-            out[ch] = Out(arrays, {"frame": self.count, "origin_ns": time.monotonic_ns()},
+            out[ch] = Out(arrays, {"frame": self.count, "origin_ns": self.ctx.now_ns()},
                           frame_id=self.count)
         return out

@@ -1,0 +1,101 @@
+"""The lockstep clock on toy graphs: the commit rule, the timer's missed ticks, determinism, the run folder."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from pipeline.graph import parse_graph
+from pipeline.lockstep import ORIGIN_NS
+from pipeline.lockstep_run import LockstepRun, merge_docs
+from pipeline.timer import VirtualTicker
+from tests.pipeline.graphs import toy_chain
+
+MS = 1_000_000
+
+
+def lockstep(tmp_path: Path, doc: dict[str, Any], seconds: float, name: str = "run") -> Path:
+    run_dir = tmp_path / name
+    run_dir.mkdir()
+    LockstepRun(parse_graph({**doc, "clock": "lockstep"}, "<test>"), "<test>", run_dir, duration_s=seconds).run()
+    return run_dir
+
+
+def spans(run_dir: Path, stage: str) -> list[dict[str, Any]]:
+    trace = json.loads((run_dir / "trace.json").read_text())
+    tid = next(e["tid"] for e in trace["traceEvents"] if e.get("name") == "thread_name" and e["args"]["name"] == stage)
+    return [e for e in trace["traceEvents"] if e.get("ph") == "X" and e["tid"] == tid]
+
+
+def chain(relay_ms: float, detector_ms: float, camera_hz: float = 30, detector_hz: float = 5) -> dict[str, Any]:
+    doc = toy_chain(camera_hz=camera_hz, detector_hz=detector_hz, work_ms=0)
+    doc["stages"]["camera"]["latency"] = {"fixed_ms": 0}
+    doc["stages"]["relay"]["latency"] = {"fixed_ms": relay_ms}
+    doc["stages"]["detector"]["latency"] = {"fixed_ms": detector_ms}
+    return doc
+
+
+def test_virtual_ticker_counts_the_ticks_a_late_start_skips() -> None:
+    t = VirtualTicker(30, ORIGIN_NS)
+    assert [t.tick_ns(k) - ORIGIN_NS for k in (0, 1, 2, 3, 30)] == [0, 33_333_333, 66_666_666, 100_000_000, 10**9]
+    t.take(ORIGIN_NS)
+    t.take(t.due_ns() + 70 * MS)  # two whole periods late: ticks 2 and 3 are skipped
+    assert (t.missed, t.due_ns() - ORIGIN_NS) == (2, 133_333_333)
+
+
+def test_a_triggered_stage_takes_the_newest_frame_when_free_and_commits_after_its_latency(tmp_path: Path) -> None:
+    run = lockstep(tmp_path, chain(relay_ms=50, detector_ms=10), seconds=0.2)
+    relay = spans(run, "relay")
+    starts = [round(e["ts"] / 1e3, 3) for e in relay]  # ms on the run's timeline
+    # busy 50 ms, then the newest frame at once: at 50 ms frame 2 (33.3 ms); at 100 ms the frame of that very
+    # instant (commits come before starts); at 150 ms frame 5 (133.3 ms)
+    assert starts[:4] == [0.0, 50.0, 100.0, 150.0]
+    assert [e["args"]["in_seq"] for e in relay[:4]] == [1, 2, 4, 5]
+    assert [round(e["args"]["input_age_ms"], 3) for e in relay[:4]] == [0.0, 16.667, 0.0, 16.667]
+    assert all(e["dur"] == 50_000 for e in relay)  # committed at start + L, whatever the wall time was
+    assert all(e["args"]["wall_ms"] < 50 for e in relay)
+
+
+def test_a_timer_stage_busy_past_its_ticks_counts_them_missed(tmp_path: Path) -> None:
+    run = lockstep(tmp_path, chain(relay_ms=1, detector_ms=450, detector_hz=5), seconds=2.0)
+    det = spans(run, "detector")
+    starts = [round(e["ts"] / 1e3) for e in det]
+    assert starts[:3] == [0, 450, 900]  # free at 450 ms: the 200 ms tick was missed, the 400 ms one taken late
+    prof = json.loads((run / "profile.json").read_text())["stages"]["detector"]
+    assert prof["missed_ticks"] >= 4 and prof["budget_misses"] == prof["steps"]  # 450 ms against a 20 ms budget
+
+
+def test_the_same_seed_gives_the_same_digests_and_another_seed_other_ones(tmp_path: Path) -> None:
+    doc = chain(relay_ms=0, detector_ms=0)
+    doc["stages"]["relay"]["latency"] = {"lognormal": {"median_ms": 20, "sigma": 0.8}}
+    a = json.loads((lockstep(tmp_path, doc, 1.0, "a") / "lockstep.json").read_text())
+    b = json.loads((lockstep(tmp_path, doc, 1.0, "b") / "lockstep.json").read_text())
+    c = json.loads((lockstep(tmp_path, {**doc, "seed": 7}, 1.0, "c") / "lockstep.json").read_text())
+    assert a["digests"] == b["digests"] and a["digests"]["relay"]["messages"] > 10
+    assert c["digests"]["relay"] != a["digests"]["relay"]
+    assert c["digests"]["camera"] == a["digests"]["camera"]  # the camera's schedule does not depend on the seed
+    assert a["virtual_s"] == pytest.approx(1.0) and a["real_time_factor"] > 0
+    assert a["latency"]["relay"] == {"lognormal": {"median_ms": 20.0, "sigma": 0.8}}
+    assert a["latency"]["detector"] == {"fixed_ms": 0.0}
+
+
+def test_a_lockstep_run_folder_has_what_a_supervised_one_has(tmp_path: Path) -> None:
+    run = lockstep(tmp_path, chain(relay_ms=5, detector_ms=30), seconds=0.5)
+    for name in ("graph.yaml", "run.json", "summary.json", "profile.json", "trace.json", "lockstep.json"):
+        assert (run / name).exists(), name
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["mode"] == "lockstep" and summary["stop_reason"] == "duration"
+    prof = json.loads((run / "profile.json").read_text())["stages"]
+    assert prof["camera"]["achieved_hz"] == pytest.approx(30, rel=0.01)
+    assert prof["relay"]["latency_ms"]["p50"] == pytest.approx(5.0) and prof["relay"]["latency_model"] == "fixed_ms"
+
+
+def test_results_of_fresh_instances_per_episode_merge_counts_and_drop_what_cannot_be_summed() -> None:
+    docs = [{"stage": "vlm", "fields": {"n": 2, "by": {"a": 1}, "p50": 10.0, "name": "x"}, "warnings": ["w"]},
+            {"stage": "vlm", "fields": {"n": 3, "by": {"a": 1, "b": 2}, "p50": 12.0, "name": "x"}, "warnings": ["w"]}]
+    out = merge_docs(docs)
+    assert out["fields"] == {"n": 5, "by": {"a": 2, "b": 2}, "p50": None, "name": "x"}
+    assert out["warnings"] == ["w"]
