@@ -133,7 +133,9 @@ class LockstepRun:
         """Run the i-th episode (or the one segment of a graph without episodes) to its end."""
         src = self.src
         kept = {self.src_name: src} if self.src_name is not None and src is not None else {}
+        s0 = time.monotonic()
         seg = Segment(self.graph, self.impls, f"{self.run_id}-e{i}", self.run_dir, kept, self.models)
+        setup = time.monotonic() - s0
         try:
             key = src.start_episode(i) if isinstance(src, EpisodeSource) else 0
             sched = seg.schedule(self.records, self.offset_ns, key)
@@ -153,7 +155,8 @@ class LockstepRun:
             self.loop_wall_s += wall
             span = sched.now - ORIGIN_NS
             self.virtual_ns += span
-            self.episodes.append({"episode": key, "virtual_s": round(span / 1e9, 6), "wall_s": round(wall, 3)})
+            self.episodes.append({"episode": key, "virtual_s": round(span / 1e9, 6), "wall_s": round(wall, 3),
+                                  "setup_wall_s": round(setup, 3)})
             self.offset_ns += span + 10**6  # the next episode starts 1 ms later on the run's timeline
             for ln in seg.lanes:
                 self.drops[ln.name] += ln.runner.reader_drops()
