@@ -6,7 +6,7 @@ is committed beside the document that quotes it, with where it came from.
 
 Kept: `output.txt` (what the command printed, progress lines aside), and for a `pipeline run` its
 run folder's small files (`summary.json`, `episodes.jsonl`, `profile.json`, `graph.yaml`, and
-`decisions.jsonl` when under 2 MB); `provenance.json` says the commit (and whether the tree had
+`decisions.jsonl` when under 2 MB; `lockstep.json` of a lockstep run); `provenance.json` says the commit (and whether the tree had
 uncommitted changes), the machine, the command, the date and how long it took.
 """
 
@@ -24,7 +24,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-RUN_FILES = ("summary.json", "episodes.jsonl", "profile.json", "graph.yaml")
+RUN_FILES = ("summary.json", "episodes.jsonl", "profile.json", "graph.yaml", "lockstep.json", "table.json")
 LARGER = ("decisions.jsonl",)
 MAX_LARGER = 2 << 20
 
