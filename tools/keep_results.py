@@ -5,8 +5,8 @@ is committed beside the document that quotes it, with where it came from.
     python -m tools.keep_results NAME -- python -m pipeline run profiles/rtnav.yaml --episodes F --out runs/x
 
 Kept: `output.txt` (what the command printed, progress lines aside), and for a `pipeline run` its
-run folder's small files (`summary.json`, `episodes.jsonl`, `profile.json`, `graph.yaml`, and
-`decisions.jsonl` when under 2 MB; `lockstep.json` of a lockstep run); `provenance.json` says the commit (and whether the tree had
+run folder's small files (`summary.json`, `episodes.jsonl`, `profile.json`, `graph.yaml`, a lockstep
+run's `lockstep.json`, and `decisions.jsonl` when under 2 MB); `provenance.json` says the commit (and whether the tree had
 uncommitted changes), the machine, the command, the date and how long it took.
 """
 
@@ -24,7 +24,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-RUN_FILES = ("summary.json", "episodes.jsonl", "profile.json", "graph.yaml", "lockstep.json", "table.json")
+RUN_FILES = ("summary.json", "episodes.jsonl", "profile.json", "graph.yaml", "lockstep.json")
 LARGER = ("decisions.jsonl",)
 MAX_LARGER = 2 << 20
 
