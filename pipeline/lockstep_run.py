@@ -42,8 +42,9 @@ def latency_models(graph: Graph, impls: dict[str, Resolved], latency_from: str |
         cls = impls[name].cls
         if spec is None and cls.lockstep_latency_ms is not None:
             spec = LatencySpec(fixed_ms=cls.lockstep_latency_ms)
-        if spec is None and latency_from is not None and not cls.own_latency:
-            spec = LatencySpec(empirical=Empirical(run=latency_from))
+        if spec is None and latency_from is not None:
+            spec = (cls.latency_from_run(Path(latency_from), name) if cls.own_latency
+                    else LatencySpec(empirical=Empirical(run=latency_from)))
         models[name] = LatencyModel(spec, name, graph.seed)
     return models
 

@@ -231,6 +231,12 @@ class Stage:
         return cls.reads, cls.writes
 
     @classmethod
+    def latency_from_run(cls, run_dir: Path, stage: str) -> Any:
+        """Lockstep `--latency-from RUN` for a stage with `own_latency`: a pipeline.latency.LatencySpec of what
+        that run measured of its work (None: keep its own model)."""
+        return None
+
+    @classmethod
     def check(cls, params: BaseModel) -> None:
         """Raise ValueError if these params cannot work here (missing weights): refused at graph check."""
 

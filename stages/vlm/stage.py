@@ -23,9 +23,14 @@ Figures, all from the service's `Stats` (the one count of the VLM's work):
 
 from __future__ import annotations
 
+import json
+import math
+from pathlib import Path
+
 from pydantic import BaseModel, Field
 
 from pipeline.choice import Choice
+from pipeline.latency import LatencySpec, Lognormal
 from pipeline.stage import Column, Inputs, Out, Outputs, Stage, StageContext, StageParams
 from stages.common import messages as m
 from stages.vlm.backends.local import LocalConfig
@@ -52,6 +57,19 @@ class VlmStage(Stage):
 
     reads = {"requests": m.VLM_REQUESTS, "truth": m.TRUTH.optional()}
     writes = {"answers": m.VLM_ANSWERS}
+
+    @classmethod
+    def latency_from_run(cls, run_dir: Path, stage: str) -> LatencySpec | None:
+        """Each request kind's latency as that run measured it (its summary's p50 and p95 per kind), as a
+        lognormal: median p50, sigma ln(p95 / p50) / 1.645."""
+        try:
+            by_kind = json.loads((run_dir / "summary.json").read_text()).get("vlm_latency_ms_by_kind") or {}
+        except (OSError, json.JSONDecodeError):
+            return None
+        kinds = {k: LatencySpec(lognormal=Lognormal(median_ms=v["p50"], sigma=round(math.log(max(v["p95"], v["p50"]) /
+                                                                                             v["p50"]) / 1.645, 4)))
+                 for k, v in by_kind.items() if v.get("p50") and v.get("p95")}
+        return LatencySpec(kinds=kinds) if kinds else None
 
     @classmethod
     def check(cls, params: BaseModel) -> None:
