@@ -6,8 +6,8 @@ is committed beside the document that quotes it, with where it came from.
 
 Kept: `output.txt` (what the command printed, progress lines aside), and for a `pipeline run` its
 run folder's small files (`summary.json`, `episodes.jsonl`, `profile.json`, `graph.yaml`, a lockstep
-run's `lockstep.json`, and `decisions.jsonl` when under 2 MB); `provenance.json` says the commit (and whether the tree had
-uncommitted changes), the machine, the command, the date and how long it took.
+run's `lockstep.json`, and `decisions.jsonl` when under 2 MB); `provenance.json` says the commit (and whether
+the tree had uncommitted changes), the machine, the command, the date and how long it took.
 """
 
 from __future__ import annotations

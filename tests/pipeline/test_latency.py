@@ -43,14 +43,15 @@ def test_empirical_draws_from_a_runs_trace(tmp_path: Path) -> None:
     draws = {model.draw_ns(0, "ep", k) for k in range(100)}
     assert draws == {20 * MS, 40 * MS, 60 * MS}
     assert model.describe()["empirical_samples"] == 3
-    with pytest.raises(UserError, match="no step times of stage 'mapper'"):
+    with pytest.raises(UserError, match=r"no step times of stage 'mapper'"):
         LatencyModel(LatencySpec(empirical=Empirical(run=str(tmp_path))), "mapper", 0)
-    with pytest.raises(UserError, match="no trace.json or latencies.json"):
+    with pytest.raises(UserError, match=r"no trace\.json or latencies\.json"):
         LatencyModel(LatencySpec(empirical=Empirical(run=str(tmp_path / "none"))), "mapper", 0)
 
 
 def test_request_kinds_have_their_own_models_and_choose_a_cost_per_candidate() -> None:
-    spec = LatencySpec.model_validate({"fixed_ms": 1000, "kinds": {"choose": {"fixed_ms": 200, "per_candidate_ms": 50}}})
+    spec = LatencySpec.model_validate({"fixed_ms": 1000,
+                                       "kinds": {"choose": {"fixed_ms": 200, "per_candidate_ms": 50}}})
     model = LatencyModel(spec, "vlm", 0)
     assert model.draw_ns(0, 0, 1, kind="choose", candidates=4) == 400 * MS
     assert model.draw_ns(0, 0, 1, kind="verify") == 1000 * MS
@@ -62,7 +63,8 @@ def test_keyed_rng_is_stable_across_runs() -> None:
 
 
 @pytest.mark.parametrize(("latency", "expected"), [
-    ({"fixed_ms": 1, "lognormal": {"median_ms": 2}}, "stages.relay.latency: give one latency model, not fixed_ms and lognormal"),
+    ({"fixed_ms": 1, "lognormal": {"median_ms": 2}},
+     "stages.relay.latency: give one latency model, not fixed_ms and lognormal"),
     ({"fixed_ms": -1}, "stages.relay.latency.fixed_ms: Input should be greater than or equal to 0"),
     ({"lognormal": {"sigma": 0.3}}, "stages.relay.latency.lognormal.median_ms: required field is missing"),
     ({"fixed": 3}, "stages.relay.latency.fixed: unknown key"),

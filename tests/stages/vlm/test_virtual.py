@@ -51,7 +51,8 @@ def test_one_in_flight_at_a_time_each_held_for_its_latency() -> None:
 
 
 def test_kinds_and_candidates_set_the_latency_and_a_failure_waits_its_latency_too() -> None:
-    spec = LatencySpec.model_validate({"fixed_ms": 500, "kinds": {"choose": {"fixed_ms": 100, "per_candidate_ms": 100}}})
+    spec = LatencySpec.model_validate({"fixed_ms": 500,
+                                       "kinds": {"choose": {"fixed_ms": 100, "per_candidate_ms": 100}}})
     svc = VlmService(Instant(), latency=LatencyModel(spec, "vlm", 0))
     svc.tick(0, [request(1, kind="choose", candidates=["a", "b", "c"], deadline_ms=5000)])
     assert published(svc, 1000) == [(400, 1, None)]
