@@ -116,6 +116,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     profile = read_json(run_dir / "profile.json")
     print(format_table(profile))
     write_plots(run_dir, profile)
+    if summary.get("gave_up") and lockstep:  # one process runs every stage: a failed step ends the run
+        print(f"error: the run stopped early: {summary['stop_reason']} (the log above has its traceback)",
+              file=sys.stderr)
+        return 1
     if summary.get("gave_up"):  # a stage the graph cannot run without failed for good: the run is partial
         print(f"error: the run stopped early: stage {summary['gave_up']} failed for good (restart.on_give_up: stop)",
               file=sys.stderr)

@@ -34,6 +34,7 @@ import numpy as np
 from pipeline.channels import Channel, attach_readers, attach_writers, close_and_unlink, create_graph_channels
 from pipeline.checks import Resolved, topological_order
 from pipeline.context import make_context, set_up
+from pipeline.errors import UserError
 from pipeline.graph import Graph, StageDecl
 from pipeline.internal import FLAG_BUDGET_MISS, FLAG_NO_INPUT, SPAN_FIELDS
 from pipeline.latency import LatencyModel
@@ -43,6 +44,14 @@ from pipeline.timer import VirtualTicker
 from pipeline.tracing import SpanRecorder
 
 ORIGIN_NS = 10**9  # an episode's virtual time starts at 1 s: no stamp is ever 0 ("none yet")
+
+
+class StageFailed(RuntimeError):
+    """A stage's step raised: the run stops there (one process runs them all), its figures kept."""
+
+    def __init__(self, stage: str, exc: BaseException):
+        super().__init__(f"stage {stage}: {type(exc).__name__}: {exc}")
+        self.stage = stage
 
 
 @runtime_checkable
@@ -179,9 +188,14 @@ class Schedule:
             lane.seen = self.commits.get(lane.trigger_channel, 0)
         r = lane.runner
         w0 = time.monotonic_ns()
-        inputs, primary, _ = r.read_inputs()
-        outputs = r.stage.step(inputs)
-        checked = r.check_outputs(outputs)
+        try:
+            inputs, primary, _ = r.read_inputs()
+            outputs = r.stage.step(inputs)
+            checked = r.check_outputs(outputs)
+        except (KeyboardInterrupt, UserError):
+            raise
+        except Exception as exc:
+            raise StageFailed(lane.name, exc) from exc
         wall = time.monotonic_ns() - w0
         latency = 0 if lane.own_latency else lane.model.draw_ns(wall, self.episode, lane.steps)
         lane.steps += 1

@@ -9,7 +9,9 @@ back) with each step's wall time in its args.
 
 from __future__ import annotations
 
+import logging
 import os
+import signal
 import time
 from pathlib import Path
 from typing import Any
@@ -22,7 +24,15 @@ from pipeline.context import make_context, set_up
 from pipeline.errors import UserError
 from pipeline.graph import Graph
 from pipeline.latency import Empirical, LatencyModel, LatencySpec
-from pipeline.lockstep import ORIGIN_NS, EpisodeSource, Segment, StageRecord, VirtualClock, empty_spans
+from pipeline.lockstep import (
+    ORIGIN_NS,
+    EpisodeSource,
+    Segment,
+    StageFailed,
+    StageRecord,
+    VirtualClock,
+    empty_spans,
+)
 from pipeline.profile import chrome_trace, stage_profile
 from pipeline.progress import ProgressLine
 from pipeline.results import merge_records, merge_results
@@ -31,6 +41,11 @@ from pipeline.stage import Stage
 from shm import sweep_stale
 
 PROGRESS_EVERY_S = 0.5
+log = logging.getLogger("rtnav.lockstep")
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt  # SIGTERM ends a lockstep run as Ctrl-C does: channels closed, figures written
 
 
 def latency_models(graph: Graph, impls: dict[str, Resolved], latency_from: str | None) -> dict[str, LatencyModel]:
@@ -85,6 +100,7 @@ class LockstepRun:
         self.docs: dict[str, list[dict[str, Any]]] = {n: [] for n in self.graph.stages}
         self.drops = dict.fromkeys(self.graph.stages, 0)
         self.stop_reason: str | None = None
+        self.gave_up: str | None = None  # the stage whose step raised
         self.episodes: list[dict[str, Any]] = []  # per episode: its key, virtual and wall seconds
         self.src_name: str | None = None
         self.src: Stage | None = None
@@ -112,6 +128,7 @@ class LockstepRun:
         self.src_name, self.src = self._source()
         setup_s = time.monotonic() - wall0
         count = self.src.episode_count() if isinstance(self.src, EpisodeSource) else 1
+        old = signal.signal(signal.SIGTERM, _interrupt)
         try:
             for i in range(count):
                 why, finished = self._episode(i)
@@ -124,8 +141,12 @@ class LockstepRun:
                     self.stop_reason = "nothing left to happen"
             self.stop_reason = self.stop_reason or f"{len(self.episodes)} episodes done"
         except KeyboardInterrupt:
-            self.stop_reason = "SIGINT"
+            self.stop_reason = "interrupted"
+        except StageFailed as exc:  # what was measured is still written; the caller says it failed
+            log.error("%s", exc, exc_info=exc.__cause__)
+            self.stop_reason, self.gave_up = str(exc), exc.stage
         finally:
+            signal.signal(signal.SIGTERM, old)
             if self.src is not None:
                 self.src.teardown()
         return self._write(time.monotonic() - wall0, setup_s)
@@ -208,7 +229,7 @@ class LockstepRun:
                    "duration_s": round(wall_s, 3), "virtual_s": round(virtual_s, 3),
                    "real_time_factor": round(virtual_s / wall_s, 3) if wall_s > 0 else None,
                    "startup_s": round(setup_s, 3), "stop_reason": self.stop_reason, "user_error": None,
-                   "gave_up": None, "supervisor_cpu_pct": None,
+                   "gave_up": self.gave_up, "supervisor_cpu_pct": None,
                    "stages": {n: {"impl": d.impl, "restarts": 0, "ended": None} for n, d in self.graph.stages.items()}}
         write_json(self.run_dir / "summary.json", summary)
         return summary

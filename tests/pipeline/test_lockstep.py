@@ -99,3 +99,23 @@ def test_results_of_fresh_instances_per_episode_merge_counts_and_drop_what_canno
     out = merge_docs(docs)
     assert out["fields"] == {"n": 5, "by": {"a": 2, "b": 2}, "p50": None, "name": "x"}
     assert out["warnings"] == ["w"]
+
+
+def test_a_failing_step_ends_the_run_with_its_figures_written_and_nothing_left(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    from tests.pipeline.graphs import write_graph
+
+    doc = chain(relay_ms=5, detector_ms=10)
+    doc["stages"]["relay"]["impl"] = "stages.toy.faults:FailAfter"
+    doc["stages"]["relay"]["params"] = {"steps": 5}
+    path = write_graph(tmp_path, {**doc, "clock": "lockstep"})
+    done = subprocess.run([sys.executable, "-m", "pipeline", "run", path, "--duration", "2", "--out",
+                           str(tmp_path / "run")], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert "error: the run stopped early: stage relay: RuntimeError: FailAfter: failing on purpose at step 6" \
+        in done.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["gave_up"] == "relay" and summary["mode"] == "lockstep"
+    assert json.loads((tmp_path / "run" / "profile.json").read_text())["stages"]["relay"]["steps"] == 5
