@@ -17,8 +17,10 @@ ISOLATED_ENV = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "
 
 
 def isolated_command(argv: list[str]) -> list[str]:
-    """`argv` run in a fresh network namespace after `ip link set lo up`."""
-    return ["unshare", "--net", "sh", "-c", 'ip link set lo up && exec "$0" "$@"', *argv]
+    """`argv` run in a fresh network namespace after `ip link set lo up`, with a /dev/shm of its own (a
+    private tmpfs, gone with the namespace: rclpy's LTTng tracer leaves its wait files in /dev/shm)."""
+    return ["unshare", "--net", "--mount", "sh", "-c",
+            'ip link set lo up && mount -t tmpfs -o size=1g tmpfs /dev/shm && exec "$0" "$@"', *argv]
 
 
 def run_isolated(module: str, *args: str, timeout: float = 60) -> dict[str, Any]:
