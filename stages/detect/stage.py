@@ -5,6 +5,8 @@ back-project the masks of exactly the frame that was detected on, however late i
 target of the episode (obs meta `category`) is matched to the backend's labels once per episode; a
 target no label matches is logged and flagged (`target_labels` empty) rather than silently missed.
 Labels the planner confirmed as synonyms of the target (optional `queries` port) join them.
+With `after_action` (the synchronous baselines) it detects only the frames that open a loop: the
+first one after the robot carried out the answer to the last frame detected (`gate.py`).
 
 `backend` chooses the detector by name, with its own config beside the name (stages.detect.configs):
 `backend: {name: centernet, runner: auto-320}` (`backend: semantic` is short for `{name: semantic}`).
@@ -24,6 +26,7 @@ from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext, StageParam
 from stages.common import messages as m
 from stages.detect.base import Detections, FrameInput
 from stages.detect.configs import CenterNetConfig, Owlv2Config, SemanticConfig
+from stages.detect.gate import AfterActionGate
 from stages.detect.masks import box_mask, floor_pixels
 from stages.detect.vocab import default_embedder, match_labels, phrases
 
@@ -34,6 +37,9 @@ class DetectParams(StageParams):
     backend: DetectorChoice = Field(default_factory=CenterNetConfig)
     match_threshold: float = Field(default=0.6, ge=0, le=1)
     masks: bool = True  # box-prompted depth masks (the MobileSAM stand-in); false: the whole box
+    # the synchronous agent's loop: detect a frame only once the action answering the last one is done
+    after_action: bool = False
+    reopen_s: float | None = Field(default=30.0, gt=0)  # after_action: a loop lost this long is given up
 
 
 class DetectStage(Stage):
@@ -70,6 +76,7 @@ class DetectStage(Stage):
         self.category = ""
         self.applied: tuple[str, ...] = ()  # the synonyms last received
         self.stamps: list[int] = []  # write times of the frames detected on, this episode
+        self.gate = AfterActionGate(self.p.reopen_s) if self.p.after_action else None
 
     @property
     def open_set(self) -> bool:
@@ -97,6 +104,8 @@ class DetectStage(Stage):
         if obs is None or obs.meta.done:
             return None
         meta: m.ObsMeta = obs.meta
+        if self.gate is not None and not self.gate.take(meta, self.ctx.now_ns() / 1e9):
+            return None  # the loop is still thinking, or its action still running: not a frame of its own
         if meta.index != self.episode:
             self._report()
             self.episode = meta.index
@@ -163,8 +172,11 @@ class DetectStage(Stage):
         gaps_ms = np.diff(t) * 1e3
         self.ctx.write_record("episodes", self.episode, {
             "detection_fps": round((len(t) - 1) / (t[-1] - t[0]), 3) if t[-1] > t[0] else None,
-            "detector_frames": len(t), "detector_blind_gap_p95_ms": round(float(np.percentile(gaps_ms, 95)), 1)})
+            "detector_frames": len(t), "detector_blind_gap_p95_ms": round(float(np.percentile(gaps_ms, 95)), 1),
+            **({"detector_loops_lost": self.gate.reopened} if self.gate is not None else {})})
         self.stamps = []
+        if self.gate is not None:
+            self.gate.reopened = 0
 
     def teardown(self) -> None:
         self._report()

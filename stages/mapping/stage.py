@@ -6,18 +6,24 @@ meta), `frontiers` (waypoints, padded, count in meta) and `objects` (the object 
 meta). A new episode (obs meta `index`) starts empty maps; the finished episode's object graph is
 appended to the run folder's objects.jsonl (a swapped or restarted mapper appends again: the last
 line of an episode index wins).
+
+`fold: detections` (the synchronous baselines, triggered by `detections`): each detections message
+is the loop's one frame, folded whole: its depth and pose (carried beside the boxes) into the map,
+its boxes into the graph, and the outputs carry that frame's id and step. `obs` is then not read.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+from typing import Literal
 
 import cv2
 import msgpack
 import numpy as np
-from pydantic import Field
+from pydantic import BaseModel, Field
 
+from pipeline.ports import Port
 from pipeline.stage import Inputs, Out, Outputs, Received, Stage, StageContext, StageParams
 from stages.common import messages as m
 from stages.mapping.frontiers import extract_frontiers
@@ -32,6 +38,9 @@ class MapperParams(StageParams):
     min_obstacle_height: float = Field(default=0.61, ge=0)
     px_per_m: float = Field(default=20.0, gt=0)
     max_points: int = Field(default=3000, ge=100)  # per detection mask, subsampled for the graph
+    # obs: every frame into the map, the newest detections into the graph; detections: each detections
+    # message is one frame, map and graph (a synchronous agent's loop: trigger the mapper by detections)
+    fold: Literal["obs", "detections"] = "obs"
 
 
 class MapperStage(Stage):
@@ -39,6 +48,12 @@ class MapperStage(Stage):
 
     reads = {"obs": m.OBS.only("depth", "pose"), "detections": m.DETECTIONS.optional()}
     writes = {"map": m.MAP, "frontiers": m.FRONTIERS, "objects": m.OBJECTS}
+
+    @classmethod
+    def ports(cls, params: BaseModel) -> tuple[dict[str, Port], dict[str, Port]]:
+        if params.fold == "detections":  # the frame comes with its detections
+            return {"obs": m.OBS.only("depth", "pose").optional(), "detections": m.DETECTIONS}, cls.writes
+        return cls.reads, cls.writes
 
     def setup(self, ctx: StageContext) -> None:
         cv2.setNumThreads(max(1, ctx.threads))  # OpenCV's own pool fights the other stages otherwise
@@ -64,22 +79,23 @@ class MapperStage(Stage):
         self.off_map = False
 
     def step(self, inputs: Inputs) -> Outputs | None:
-        obs = inputs["obs"]
-        if obs is None or obs.meta.done:
+        dets = inputs.get("detections")  # an optional port unless fold is detections
+        frame = dets if self.p.fold == "detections" else inputs.get("obs")
+        if frame is None or getattr(frame.meta, "done", False):
             return None
-        meta: m.ObsMeta = obs.meta
-        pose = np.asarray(obs.arrays["pose"], np.float64)
+        meta: m.DetectionsMeta | m.ObsMeta = frame.meta
+        step = frame.frame_id if self.p.fold == "detections" else meta.step  # the sim's step of the frame
+        pose = np.asarray(frame.arrays["pose"], np.float64)
         cam = meta.camera
         if meta.index != self.episode:
             self._reset(meta.index, meta.episode, pose, cam)
         try:
-            self.map.update(np.asarray(obs.arrays["depth"]), pose, cam.hfov_deg, cam.height, cam.min_depth,
+            self.map.update(np.asarray(frame.arrays["depth"]), pose, cam.hfov_deg, cam.height, cam.min_depth,
                             cam.max_depth, cam.floor_y)
         except ValueError as exc:  # the robot left the map: keep what it has, say so once
             if not self.off_map:
                 self.ctx.log.warning("episode %s: %s; the map stops growing", self.episode_id, exc)
                 self.off_map = True
-        dets = inputs.get("detections")  # an optional port
         if dets is not None:
             self.vocabulary = dets.meta.vocabulary
         if dets is not None and dets.frame_id != self.last_detections and dets.meta.index == self.episode:
@@ -100,7 +116,7 @@ class MapperStage(Stage):
         return {
             "map": Out({"obstacles": self.map.obstacles, "explored": self.map.explored,
                         "navigable": self.map.navigable},
-                       m.MapMeta(**tag, origin_xz=cfg.origin_xz, px_per_m=cfg.px_per_m, step=meta.step)),
+                       m.MapMeta(**tag, origin_xz=cfg.origin_xz, px_per_m=cfg.px_per_m, step=step)),
             "frontiers": Out({"waypoints": wp}, m.FrontiersMeta(**tag, n=len(lengths), lengths_m=lengths,
                                                                 total=len(fronts))),
             "objects": Out({}, m.ObjectsMeta(**tag, **self._objects_meta(pose), target_labels=self.target_labels,

@@ -19,6 +19,7 @@ so far (a synchronous agent perceives, then acts).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Literal, assert_never
 
@@ -53,6 +54,8 @@ class DiscreteConfig(BaseModel):
     lookahead_m: float = Field(default=0.5, gt=0)
     arrive_m: float = Field(default=0.2, gt=0)  # within this of the path's end: arrived (under one step's length)
     escape: DiscreteEscapeConfig = DiscreteEscapeConfig()
+    per_frame: bool = False  # one action per new path message (one loop), hold_action when nothing to do
+    hold_action: Literal["IDLE", "TURN_LEFT"] = "IDLE"  # per_frame: the action of a loop with nothing to do
 
 
 DEFAULT_DISCRETE = DiscreteConfig()
@@ -117,6 +120,8 @@ class DiscreteExecutor:
         self.cfg = cfg
         self.escape = DiscreteEscape(cfg)
         self.sent_step = -1  # the state step of the last action sent
+        self.loop_step = -1  # per_frame: the map step of the last path acted on
+        self.last_forward: tuple[float, float] | None = None  # per_frame: where the last MoveForward started
 
     def answers(self, state: m.StateMeta) -> bool:
         """False while the last action is not applied and done yet, and for a state already answered."""
@@ -124,9 +129,21 @@ class DiscreteExecutor:
 
     def reset(self) -> None:
         self.sent_step = -1
+        self.loop_step = -1
+        self.last_forward = None
         self.escape.reset()
 
+    def take_bump(self, pose: Pose) -> bool:
+        """per_frame: whether the last action was a MoveForward that fell short of its length (blocked);
+        said once per action."""
+        start, self.last_forward = self.last_forward, None
+        if start is None:
+            return False
+        return math.hypot(pose.x - start[0], pose.z - start[1]) < self.cfg.forward_m - self.cfg.escape.still_m
+
     def decide(self, at: Situation) -> Decision | None:
+        if self.cfg.per_frame:
+            return self._per_frame(at)
         path = at.path
         if self.cfg.wait_for_map and at.goal is not None and at.goal.kind == "point" and (
                 path is None or path.map_step < at.state.step or path.bumps < at.bumps):
@@ -136,6 +153,20 @@ class DiscreteExecutor:
             self.escape.reset()  # an escape is for the path being followed, never carried over
         if d.send:
             self.sent_step = at.state.step
+        return d
+
+    def _per_frame(self, at: Situation) -> Decision | None:
+        """One action for each new loop (a new path message); hold_action when there is nothing to do."""
+        if at.path is None or at.path.map_step <= self.loop_step:
+            return None  # no new loop: this path was acted on already (or none for this goal yet)
+        self.loop_step = at.path.map_step
+        d = self._decide(at)
+        if d.status not in ("following", "escaping"):
+            self.escape.reset()
+        if not d.send:
+            d = dataclasses.replace(d, send=True, action=self.cfg.hold_action)
+        self.sent_step = at.state.step
+        self.last_forward = (at.pose.x, at.pose.z) if d.action == "MOVE_FORWARD" else None
         return d
 
     def _decide(self, at: Situation) -> Decision:

@@ -8,6 +8,12 @@ on `nav_status`, at most every `bump_replan_s`; every one in `discrete` mode, wh
 action), a start standing in an obstacle, or a grown map (at most every `replan_s`). It publishes
 the path whenever it replans or sees a newer map, with that map's step, so that a synchronous
 executor can wait for a path that has seen its frame.
+
+`per_frame` (the synchronous baselines, triggered by `goal`): each goal message is the loop's
+decision on one frame; the stage plans on every one of them, on the map of that frame (a map of
+another step is counted in `path_frame_mismatches`), and publishes a path for every goal, an empty
+one for a goal that needs none (spin, stop, idle), so that navigation acts once per loop. The path
+carries the goal's frame id and the map's step.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ class PathParams(StageParams):
     goal_moved_m: float = Field(default=0.25, gt=0)  # a goal moved further than this is a new plan
     bump_replan_s: float = Field(default=0.5, ge=0)  # collisions replan at most this often
     every_bump: bool = False  # replan on each new bump (discrete actions: one bump is one action)
+    per_frame: bool = False  # plan on every goal message, publish for every goal (trigger: goal)
 
 
 def without_bumps(navigable: np.ndarray, frame: MapFrame, bumps: list[Point], radius: float) -> np.ndarray:
@@ -55,9 +62,14 @@ class PathStage(Stage):
     def setup(self, ctx: StageContext) -> None:
         self.p: PathParams = ctx.params
         self.capacity = int(ctx.dims.get("P", 256))
+        self.mismatches = 0  # per_frame: goals planned on a map of another frame, this episode
+        self.episode: int | None = None
         self._reset(None)
 
     def _reset(self, index: int | None) -> None:
+        if self.p.per_frame and self.episode is not None:
+            self.ctx.write_record("episodes", self.episode, {"path_frame_mismatches": self.mismatches})
+        self.mismatches = 0
         self.episode = index
         self.path: list[Point] | None = None
         self.status = "ok"
@@ -88,14 +100,12 @@ class PathStage(Stage):
         if s.index != self.episode:
             self._reset(s.index)
         goal: m.GoalMeta = goal_msg.meta
+        if self.p.per_frame:
+            return self._per_frame(goal_msg, grid, state, nav)
         if goal.index != s.index or grid.meta.index != s.index or goal.kind != "point":
             return None
         x, z = (float(v) for v in state.arrays["pose"][:2])
-        bump_count, bumps = 0, []
-        if nav is not None and nav.meta.index == s.index:
-            bump_count = nav.meta.bump_count
-            first = bump_count - len(nav.meta.bumps)  # the count of the oldest bump listed
-            bumps = [tuple(b) for i, b in enumerate(nav.meta.bumps) if first + i >= self.forget_before]
+        bump_count, bumps = self._bumps(nav, s.index)
         now_s = state.write_ns / 1e9
         if self._needs_plan(goal, grid.seq, bump_count, now_s):
             self._plan(goal, grid, (x, z), bumps[-BUMPS_USED:], bump_count, s.limits.radius, now_s)
@@ -103,6 +113,33 @@ class PathStage(Stage):
         if news == self.published:
             return None  # the same path, seen on the same map: nothing new for nav
         self.published = news
+        return self._path_out(s, goal, grid)
+
+    def _bumps(self, nav: Received | None, index: int) -> tuple[int, list[Point]]:
+        """Nav's bump count and the bumps to plan around (those before forget_before left out)."""
+        if nav is None or nav.meta.index != index:
+            return 0, []
+        count = nav.meta.bump_count
+        first = count - len(nav.meta.bumps)  # the count of the oldest bump listed
+        return count, [tuple(b) for i, b in enumerate(nav.meta.bumps) if first + i >= self.forget_before]
+
+    def _per_frame(self, goal_msg: Received, grid: Received, state: Received, nav: Received | None) -> Outputs | None:
+        """The loop's plan: on every goal, on the map of the goal's frame; a path for every goal."""
+        s: m.StateMeta = state.meta
+        goal: m.GoalMeta = goal_msg.meta
+        if goal.index != s.index or grid.meta.index != s.index:
+            return None  # another episode's goal or map: not this loop's
+        if grid.meta.step != goal_msg.frame_id:
+            self.mismatches += 1
+        if goal.kind == "point":
+            bump_count, bumps = self._bumps(nav, s.index)
+            x, z = (float(v) for v in state.arrays["pose"][:2])
+            self._plan(goal, grid, (x, z), bumps[-BUMPS_USED:], bump_count, s.limits.radius, state.write_ns / 1e9)
+        else:
+            self.path, self.status = [], "ok"  # nothing to follow: spin, stop or wait
+        return self._path_out(s, goal, grid)
+
+    def _path_out(self, s: m.StateMeta, goal: m.GoalMeta, grid: Received) -> Outputs:
         pts = np.zeros((self.capacity, 2), np.float64)
         n = 0
         if self.path:
@@ -128,3 +165,6 @@ class PathStage(Stage):
         self.plan_for, self.planned_at, self.planned_map_seq = (goal.id, goal.x, goal.z), now_s, grid.seq
         self.bumps_planned = bump_count
         self.replans += 1
+
+    def teardown(self) -> None:
+        self._reset(None)  # per_frame: the last episode's record

@@ -11,7 +11,8 @@ where it happened and reported on `nav_status`, which the path stage plans aroun
 reads to choose its next goal.
 
 In `sync`, run `discrete` on a timer (`rate_hz`), not triggered by the state, so that a new goal is
-taken up without a new state.
+taken up without a new state; or, as the synchronous baselines do, `discrete` with `per_frame`,
+triggered by `path`: one action per loop (`discrete.py`).
 """
 
 from __future__ import annotations
@@ -66,7 +67,9 @@ class NavStage(Stage):
         if not self.executor.answers(s):
             return None
         x, z, yaw, pitch = (float(v) for v in state.arrays["pose"])
-        if s.collided:  # the map missed an obstacle: remember it just ahead, for the path stage
+        ex = self.executor
+        blocked = isinstance(ex, DiscreteExecutor) and ex.cfg.per_frame and ex.take_bump(Pose(x, z, yaw, pitch))
+        if s.collided or blocked:  # the map missed an obstacle: remember it just ahead, for the path stage
             ahead = s.limits.radius + 0.1
             self.bumps.append((round(x - math.sin(yaw) * ahead, 3), round(z - math.cos(yaw) * ahead, 3)))
         goal: m.GoalMeta | None = goal_msg.meta if goal_msg is not None and goal_msg.meta.index == s.index else None

@@ -11,9 +11,10 @@ decide. The phases of an episode (`state.Phase`; each has its own state, made on
 - spin: turn in place once around (12 x 30 deg) to see the room;
 - explore: follow a frontier; a new one is chosen only when a replan is needed (reached, gone,
   unreachable), by the fallback score (distance - 1.5 x heading alignment) at once and by the VLM
-  when it answers; frontiers that failed twice within 1 m are banned;
+  when it answers (`ask_choose`; off: the score alone); frontiers that failed twice within 1 m are banned;
 - verify (beside every phase): each candidate of the target's labels goes to the VLM once it is
-  confirmed; accepted above the backend's threshold, rejected (confidently, p_yes <= 0.5) three
+  confirmed (or, with the `detector` verifier, VLFM's shape, is accepted at once when its detector
+  score reaches `min_score`: no VLM); accepted above the backend's threshold, rejected (confidently, p_yes <= 0.5) three
   times means blacklisted; a target accepted from 3 m or more is provisional until verified again
   within 3 m; an error answer is asked again 2 s later, and after 3 of them the object is left
   undecided (never asked again in the episode, neither accepted nor blacklisted);
@@ -35,10 +36,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from pipeline.choice import Choice
 from stages.common import messages as m
 from stages.common.robot import heading_to, wrap
 from stages.planning.oscillation import OscillationConfig, OscillationWatchdog
@@ -57,6 +59,25 @@ from stages.planning.state import (
     Verdict,
     dist,
 )
+
+
+class VlmVerifier(BaseModel):
+    """`verifier: {name: vlm}`: each confirmed candidate is a `verify` question to the VLM (RTNav's)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: Literal["vlm"] = "vlm"
+
+
+class DetectorVerifier(BaseModel):
+    """`verifier: {name: detector, min_score: S}`: the detector alone verifies (VLFM's shape): a
+    confirmed candidate (the object graph's views) whose best detector score reaches `min_score` is
+    accepted at once; below it, it waits for a better view (never a rejection: nothing said no)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: Literal["detector"] = "detector"
+    min_score: float = Field(default=0.0, ge=0, le=1)  # 0: the detector's own threshold decides
 
 
 class PolicyConfig(BaseModel):
@@ -95,6 +116,8 @@ class PolicyConfig(BaseModel):
     max_choices: int = Field(default=8, ge=2)
     synonyms_deadline_s: float = Field(default=10.0, gt=0)
     answer_grace_s: float = Field(default=2.0, ge=0)  # a request is forgotten this long after its deadline
+    verifier: Choice(VlmVerifier, DetectorVerifier) = VlmVerifier()  # who accepts a candidate
+    ask_choose: bool = True  # ask the VLM to choose the next frontier (False: the fallback score alone)
 
 
 @dataclass
@@ -315,7 +338,7 @@ class RtnavPolicy:
             self._set_goal(view, "point", f"fallback: distance - {cfg.heading_weight:g} x heading", ex.frontier,
                            cfg.reached_m / 2)
             self._record(records, view, "frontier", "fallback", frontier=list(ex.frontier), candidates=len(usable))
-            if len(usable) > 1 and not self.choose_pending:
+            if cfg.ask_choose and len(usable) > 1 and not self.choose_pending:
                 cands = sorted(usable, key=lambda f: dist(pos, f))[: cfg.max_choices]
                 self._ask(requests, "choose", [self._describe_frontier(view, f) for f in cands], cands,
                           view.now_s + cfg.choose_deadline_s)
@@ -354,6 +377,9 @@ class RtnavPolicy:
             if v.accepted_at_m is not None and not recheck:
                 continue
             if not (o.confirmed or recheck):
+                continue
+            if isinstance(cfg.verifier, DetectorVerifier):
+                self._judge_by_score(view, o, d, cfg.verifier.min_score, records)
                 continue
             # the same question to a model at temperature 0 gets the same answer: ask again only
             # with more evidence (new views) or from much closer
@@ -436,12 +462,8 @@ class RtnavPolicy:
             return
         obj = next((o for o in view.objects if o.id == oid), None)
         if a.p_yes >= self.cfg.accept_p_yes and obj is not None:
-            v.accepted_at_m = req.distance_m
-            provisional = req.distance_m >= self.cfg.provisional_m
-            if self.accepted is None or self.accepted.obj.id == oid:
-                self.accepted = Target(obj, provisional)
-            self._record(records, view, "accept", f"p_yes {a.p_yes:.2f}", object=oid, provisional=provisional,
-                         distance_m=round(req.distance_m, 2), p_yes=a.p_yes, point=list(req.points[0]))
+            self._accept(view, obj, req.distance_m, records, f"p_yes {a.p_yes:.2f}", p_yes=a.p_yes,
+                         point=list(req.points[0]))
             return
         if a.p_yes <= self.cfg.reject_p_yes:
             v.rejections += 1
@@ -452,6 +474,27 @@ class RtnavPolicy:
             self._enter(records, view, self._explore_state(view), "reject", f"p_yes {a.p_yes:.2f}", **reject)
         else:
             self._record(records, view, "reject", f"p_yes {a.p_yes:.2f}", **reject)
+
+    def _accept(self, view: View, obj: m.MapObject, distance_m: float, records: Records, why: str,
+                **inputs: Any) -> None:
+        """The candidate is the target (provisional when accepted from provisional_m or more)."""
+        v = self._verdict(obj.id)
+        v.accepted_at_m = distance_m
+        provisional = distance_m >= self.cfg.provisional_m
+        if self.accepted is None or self.accepted.obj.id == obj.id:
+            self.accepted = Target(obj, provisional)
+        self._record(records, view, "accept", why, object=obj.id, provisional=provisional,
+                     distance_m=round(distance_m, 2), **inputs)
+
+    def _judge_by_score(self, view: View, obj: m.MapObject, distance_m: float, min_score: float,
+                        records: Records) -> None:
+        """The detector verifier: accepted at once if its score reaches min_score (a recheck up close
+        the same); below, nothing (asked again on the next tick, as the score may grow)."""
+        if obj.score < min_score:
+            return
+        self._verdict(obj.id).asked_m = distance_m  # a provisional target is judged again within provisional_m
+        self._accept(view, obj, distance_m, records, f"detector score {obj.score:.2f}", score=obj.score,
+                     point=list(obj.goal) if obj.goal is not None else None)
 
     def _approach(self, view: View, ap: Approaching, records: Records) -> None:
         cfg = self.cfg

@@ -10,16 +10,26 @@ objects' `vocabulary`), so planner and detector never have to agree on it by han
 Per episode it reports what only it knows (the VLM stage reports the calls, errors and latencies):
 `planner_requests` (requests sent, by kind) and `planner_ignored` (answers it could not use, by why:
 `choice_stale`, `choice_ignored`, `verdict_ignored`, `synonyms_ignored`).
+
+`per_frame` (the synchronous baselines): one decision per mapper frame (a new `objects` message,
+with the `frontiers` of the same frame), the goal stamped with that frame's id; trigger it by
+`objects`. `blocking` adds the synchronous LLM-guided agents' wait: a decision that asked the VLM
+publishes no goal; the planner (then on a timer, to see the answers come in) waits until every
+question of it is answered or expired, and decides again on the same frame with the answers
+(at most `MAX_ROUNDS` rounds a frame). Per episode: `planner_frames`, `planner_frame_mismatches`
+(frontiers of another frame than the objects: 0 in a strict loop), `planner_wait_s` (time blocked).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections import Counter
+from dataclasses import dataclass
 from typing import IO
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext, StageParams
 from stages.common import messages as m
@@ -27,6 +37,7 @@ from stages.planning.policy import PolicyConfig, RtnavPolicy, View
 from stages.planning.synonyms import VOCABULARIES, VocabularyRanker, vocabulary_of
 
 IGNORED = ("choice_stale", "choice_ignored", "verdict_ignored", "synonyms_ignored")
+MAX_ROUNDS = 4  # blocking: decisions on one frame that may wait for answers (each round folds the last's)
 
 
 class PlannerParams(StageParams):
@@ -34,6 +45,25 @@ class PlannerParams(StageParams):
     # RTNav's synonyms step at each episode's start (needs the VLM and a `queries` channel to the detector)
     synonyms: bool = False
     synonym_floor: float = Field(default=0.5, ge=0, le=1)  # MiniLM similarity a label needs to be asked about
+    per_frame: bool = False  # one decision per mapper frame (the synchronous loop; trigger: objects)
+    blocking: bool = False  # per_frame: a decision that asked the VLM waits for the answers (run on a timer)
+
+    @model_validator(mode="after")
+    def _blocking_is_per_frame(self) -> PlannerParams:
+        if self.blocking and not self.per_frame:
+            raise ValueError("blocking waits within a frame's decision: it needs per_frame: true")
+        return self
+
+
+@dataclass
+class Waiting:
+    """A blocking decision waiting for the VLM: the frame's view, the questions, since when."""
+
+    view: View
+    frame_id: int
+    ids: list[int]
+    rounds: int
+    since_s: float
 
 
 class PlannerStage(Stage):
@@ -61,9 +91,14 @@ class PlannerStage(Stage):
         self.log: IO[str] | None = open(ctx.run_dir / "decisions.jsonl", "a") if ctx.run_dir else None  # noqa: SIM115
         self.records: list[dict] = []  # kept when there is no run folder (unit tests)
         self.episode: int | None = None
-        self.held: list[m.VlmAnswerMeta] = []  # synonyms answers waiting for the detector's vocabulary
         self.sent: Counter[str] = Counter()
         self.ignored: Counter[str] = Counter()
+        # per_frame
+        self.frame_key: tuple[int, int] | None = None  # (episode index, frame id) last decided on
+        self.inbox: list[m.VlmAnswerMeta] = []  # answers not folded yet
+        self.waiting: Waiting | None = None
+        self.frames = self.mismatches = 0
+        self.wait_s = 0.0
 
     def _rank(self, aliases: list[str]) -> list[str]:
         """The detector's labels nearest to the VLM's aliases, in the vocabulary it reports in."""
@@ -79,27 +114,69 @@ class PlannerStage(Stage):
             return None
         s: m.StateMeta = state.meta
         now_s = self.ctx.now_ns() / 1e9
-        fr, ob, nav = inputs["frontiers"], inputs["objects"], inputs["nav_status"]
+        ob = inputs["objects"]
+        if ob is not None and ob.meta.index == s.index:
+            self.vocabulary = ob.meta.vocabulary or self.vocabulary
+        self.inbox += [a.meta for a in inputs.get("vlm_answers") or []]
+        if s.index != self.episode:
+            self._report()
+            self.episode = s.index
+        if self.ctx.params.per_frame:
+            return self._per_frame(inputs, s, now_s)
+        view = self._view(inputs, s, now_s)
+        self.policy.expire(now_s)
+        return self._decide(view, s, None, 0)
+
+    def _take_answers(self) -> list[m.VlmAnswerMeta]:
+        """The answers to fold now; a synonyms proposal is held until the detector's vocabulary is known
+        (it is ranked in it)."""
+        answers, self.inbox = self.inbox, []
+        self.inbox = [a for a in answers if a.kind == "synonyms" and self.rankers and not self.vocabulary]
+        return [a for a in answers if a not in self.inbox]
+
+    def _view(self, inputs: Inputs, s: m.StateMeta, now_s: float) -> View:
+        fr, ob, nav, state = inputs["frontiers"], inputs["objects"], inputs["nav_status"], inputs["state"]
         frontiers = []
         if fr is not None and fr.meta.index == s.index:
             frontiers = [tuple(p) for p in np.asarray(fr.arrays["waypoints"])[: fr.meta.n].tolist()]
         objects, labels = [], []
         if ob is not None and ob.meta.index == s.index:
             objects, labels = ob.meta.objects, ob.meta.target_labels
-            self.vocabulary = ob.meta.vocabulary or self.vocabulary
-        answers = self.held + [a.meta for a in inputs.get("vlm_answers") or []]
-        # the synonyms proposal is ranked in the detector's vocabulary: held until it is known
-        self.held = [a for a in answers if a.kind == "synonyms" and self.rankers and not self.vocabulary]
-        answers = [a for a in answers if a not in self.held]
-        if s.index != self.episode:
-            self._report()
-            self.episode = s.index
         x, z, yaw, _ = (float(v) for v in state.arrays["pose"])
-        view = View(now_s, s.index, s.category, (x, z, yaw), frontiers, objects, labels,
-                    nav.meta if nav is not None and nav.meta.index == s.index else None, answers)
+        return View(now_s, s.index, s.category, (x, z, yaw), frontiers, objects, labels,
+                    nav.meta if nav is not None and nav.meta.index == s.index else None, self._take_answers())
+
+    def _per_frame(self, inputs: Inputs, s: m.StateMeta, now_s: float) -> Outputs | None:
+        """One decision per new mapper frame; while blocked, wait for its questions' answers."""
+        ob, fr = inputs["objects"], inputs["frontiers"]
+        new_frame = ob is not None and ob.meta.index == s.index and (ob.meta.index, ob.frame_id) != self.frame_key
+        if self.waiting is not None and not (new_frame and ob.meta.index != self.waiting.view.index):
+            self.policy.expire(now_s)
+            answered = {a.id for a in self.inbox}
+            if any(i in self.policy.pending and i not in answered for i in self.waiting.ids):
+                return None  # the robot stands still: the loop is waiting for the VLM
+            w, self.waiting = self.waiting, None
+            self.wait_s += now_s - w.since_s
+            view = dataclasses.replace(w.view, now_s=now_s, answers=self._take_answers())
+            return self._decide(view, s, w.frame_id, w.rounds + 1)
+        self.waiting = None  # (a new episode's frame: the old loop is void)
+        if not new_frame:
+            return None
+        self.frame_key = (ob.meta.index, ob.frame_id)
+        self.frames += 1
+        if fr is None or fr.frame_id != ob.frame_id or fr.meta.index != ob.meta.index:
+            self.mismatches += 1
+        view = self._view(inputs, s, now_s)
         self.policy.expire(now_s)
+        return self._decide(view, s, ob.frame_id, 1)
+
+    def _decide(self, view: View, s: m.StateMeta, frame_id: int | None, rounds: int) -> Outputs | None:
+        """One tick of the policy; its goal published (stamped with the frame decided on), unless a
+        blocking decision asked the VLM: then it waits."""
         decision = self.policy.tick(view)
-        out: Outputs = {"goal": Out({}, decision.goal)}
+        wait = (self.ctx.params.blocking and self.has_vlm and bool(decision.requests) and rounds < MAX_ROUNDS
+                and frame_id is not None)
+        out: Outputs = {} if wait else {"goal": Out({}, decision.goal, frame_id=frame_id)}
         if self.has_vlm and decision.requests:
             self.sent.update(r.kind for r in decision.requests)
             out["vlm_requests"] = [Out({}, m.VlmRequestMeta(
@@ -111,6 +188,12 @@ class PlannerStage(Stage):
             if rec["kind"] in IGNORED:
                 self.ignored[rec["kind"]] += 1
             self._write(rec)
+        if wait:
+            assert frame_id is not None
+            ids = [r.id for r in decision.requests]
+            self.waiting = Waiting(dataclasses.replace(view, answers=[]), frame_id, ids, rounds, view.now_s)
+            self._write({"t": round(view.now_s, 3), "index": view.index, "phase": self.policy.phase, "kind": "wait",
+                         "reason": f"blocking on {len(ids)} VLM answers", "requests": ids, "frame": frame_id})
         return out
 
     def _write(self, rec: dict) -> None:
@@ -123,9 +206,13 @@ class PlannerStage(Stage):
     def _report(self) -> None:
         """The episode's figures that only the planner knows."""
         if self.episode is not None:
+            loop = ({"planner_frames": self.frames, "planner_frame_mismatches": self.mismatches,
+                     "planner_wait_s": round(self.wait_s, 3)} if self.ctx.params.per_frame else {})
             self.ctx.write_record("episodes", self.episode, {"planner_requests": dict(self.sent),
-                                                             "planner_ignored": dict(self.ignored)})
+                                                             "planner_ignored": dict(self.ignored), **loop})
         self.sent, self.ignored = Counter(), Counter()
+        self.frames = self.mismatches = 0
+        self.wait_s = 0.0
 
     def teardown(self) -> None:
         self._report()

@@ -102,9 +102,11 @@ class EpisodeMetrics:
 def score_episode(*, episode_id: str, scene_id: str, object_category: str, called_stop: bool, dtg_m: float,
                   success_distance: float, d0: float, path_m: float, completion_s: float, collisions: int,
                   t_star_turn_aware_s: float, idle_s: float = 0.0, drive_s: float = 0.0,
-                  turn_s: float = 0.0, end_reason: str = "") -> EpisodeMetrics:
-    """Success is Stop called with DTG below the success distance (habitat-lab's definition)."""
-    ok = called_stop and dtg_m <= success_distance
+                  turn_s: float = 0.0, end_reason: str = "", timed_out: bool = False) -> EpisodeMetrics:
+    """Success is Stop called with DTG below the success distance (habitat-lab's definition). An
+    episode that ran out of budget ends with an implicit STOP (`timed_out`), as the seed paper's
+    reference implementation scores it: a robot already within the success distance succeeds."""
+    ok = (called_stop or timed_out) and dtg_m <= success_distance
     t_ref = t_star_reference(d0)
     return EpisodeMetrics(episode_id, scene_id, object_category, ok, spl(ok, d0, path_m), dtg_m,
                           sct(ok, completion_s, t_ref), sct(ok, completion_s, t_star_turn_aware_s), completion_s,

@@ -3,6 +3,12 @@
 `apply(cmd)` integrates one 1/30 s step with a velocity command and accounts path length,
 collisions, sim time and idle / drive / turn time. The sim stage calls it once per due step, with
 either the agent's velocity command or the next command of a held discrete-action primitive.
+
+The budget (the seed paper's): `time_limit_s` of sim time (in `real`, the wall clock's), and in
+`sync` `max_actions` discrete actions counted by `count_action()`. With `action_time_counts` off (the
+sync stage's), the steps of a discrete action do not count towards the time limit: a 30 deg turn
+takes 31 steps (1.03 s), so 500 actions would otherwise run out of 500 s before the 500th. At
+the budget the episode ends with an implicit STOP (`metrics.score_episode`), end reason `timeout`.
 """
 
 from __future__ import annotations
@@ -27,12 +33,14 @@ DEFAULT_LIMITS = RobotLimits()
 class Simulator:
     def __init__(self, scene: Scene, grid: NavGrid, camera: CameraConfig, limits: RobotLimits = DEFAULT_LIMITS,
                  threads: int = 0, success_distance: float = 0.1, time_limit_s: float = EPISODE_LIMIT_S,
-                 shading: ShadingConfig = FLAT):
+                 shading: ShadingConfig = FLAT, max_actions: int | None = None, action_time_counts: bool = True):
         self.scene = scene
         self.grid = grid
         self.limits = limits
         self.success_distance = success_distance  # HM3D-v1's 0.1 m by default
         self.time_limit_s = time_limit_s
+        self.max_actions = max_actions  # None: actions are not budgeted (`real`)
+        self.action_time_counts = action_time_counts
         self.renderer = Renderer(scene, camera, threads, shading)
         self.episode: Episode | None = None
 
@@ -64,6 +72,8 @@ class Simulator:
         self.shortest = self.grid.shortest_polyline(self.goal_field, (x, z))
         self.t_star_turn = t_star_turn_aware(self.shortest, self.pose.yaw, self.limits.v_max, self.limits.w_max)
         self.sim_time = 0.0
+        self.budget_s = 0.0  # the sim time that counts towards time_limit_s
+        self.actions = 0
         self.path_m = 0.0
         self.collisions = 0
         self.steps = 0
@@ -75,7 +85,7 @@ class Simulator:
 
     @property
     def done(self) -> bool:
-        if not self.called_stop and not self.timed_out and self.sim_time >= self.time_limit_s:
+        if not self.called_stop and not self.timed_out and self.budget_s >= self.time_limit_s:
             self.timed_out, self.end_reason = True, "timeout"
         return self.called_stop or self.timed_out
 
@@ -83,10 +93,19 @@ class Simulator:
         """The episode's budget ran out (the sim stage counts actions in `sync`)."""
         self.timed_out, self.end_reason = True, "timeout"
 
-    def apply(self, cmd: Command) -> bool:
-        """One fixed step with `cmd`; True if the motion was blocked (a collision)."""
+    def count_action(self) -> None:
+        """One discrete action applied (after its last step): the `max_actions`-th ends the episode."""
+        self.actions += 1
+        if self.max_actions is not None and self.actions >= self.max_actions and not self.done:
+            self.time_out()
+
+    def apply(self, cmd: Command, in_action: bool = False) -> bool:
+        """One fixed step with `cmd` (`in_action`: a step of a discrete action's primitive); True if
+        the motion was blocked (a collision)."""
         self.pose, collided, moved = step(self.pose, cmd, self.grid, DT)
         self.sim_time += DT
+        if self.action_time_counts or not in_action:
+            self.budget_s += DT
         if cmd.v > 0:
             self.drive_s += DT
         elif cmd.w or cmd.pitch_rate:
@@ -118,4 +137,5 @@ class Simulator:
                              completion_s=completion_s, collisions=self.collisions,
                              t_star_turn_aware_s=self.t_star_turn, idle_s=round(self.idle_s, 3),
                              drive_s=round(self.drive_s, 3), turn_s=round(self.turn_s, 3),
-                             end_reason=self.end_reason or ("timeout" if self.timed_out else ""))
+                             end_reason=self.end_reason or ("timeout" if self.timed_out else ""),
+                             timed_out=self.timed_out and not self.called_stop)
