@@ -20,7 +20,7 @@ stages:
     params: {fold: detections}
   planner:
     rate_hz: 30  # a timer, so that a blocked decision sees the answers come in
-    params: {per_frame: true, blocking: true}
+    params: {per_frame: true, blocking: true, policy_clock: sim}  # timers on the world's time: sync counts actions
   path:
     trigger: goal
     params: {per_frame: true}

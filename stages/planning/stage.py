@@ -16,7 +16,12 @@ with the `frontiers` of the same frame), the goal stamped with that frame's id; 
 `objects`. `blocking` adds the synchronous LLM-guided agents' wait: a decision that asked the VLM
 publishes no goal; the planner (then on a timer, to see the answers come in) waits until every
 question of it is answered or expired, and decides again on the same frame with the answers
-(at most `MAX_ROUNDS` rounds a frame). Per episode: `planner_frames`, `planner_frame_mismatches`
+(at most `MAX_ROUNDS` rounds a frame; the wait also ends on the context's clock past the questions'
+deadlines and grace, should no answer ever come). `policy_clock: sim` runs the policy's timers (its
+watchdogs, the deadlines it sets) on the sim time of the newest state: in `sync` they then count the
+world's time, about one second an action, as a synchronous agent's count its steps, whatever the
+machine's speed; in `real` the sim time is the wall clock's. The requests' deadlines are always
+sent on the context's clock (the VLM stage's). Per episode: `planner_frames`, `planner_frame_mismatches`
 (frontiers of another frame than the objects: 0 in a strict loop), `planner_wait_s` (time blocked).
 """
 
@@ -26,7 +31,7 @@ import dataclasses
 import json
 from collections import Counter
 from dataclasses import dataclass
-from typing import IO
+from typing import IO, Literal
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -47,6 +52,7 @@ class PlannerParams(StageParams):
     synonym_floor: float = Field(default=0.5, ge=0, le=1)  # MiniLM similarity a label needs to be asked about
     per_frame: bool = False  # one decision per mapper frame (the synchronous loop; trigger: objects)
     blocking: bool = False  # per_frame: a decision that asked the VLM waits for the answers (run on a timer)
+    policy_clock: Literal["context", "sim"] = "context"  # the policy's time: the context's, or the state's sim time
 
     @model_validator(mode="after")
     def _blocking_is_per_frame(self) -> PlannerParams:
@@ -63,7 +69,8 @@ class Waiting:
     frame_id: int
     ids: list[int]
     rounds: int
-    since_s: float
+    since_ns: int  # on the context's clock
+    until_ns: int  # ... when the questions' deadlines and grace have passed
 
 
 class PlannerStage(Stage):
@@ -113,7 +120,8 @@ class PlannerStage(Stage):
         if state is None or state.meta.done:
             return None
         s: m.StateMeta = state.meta
-        now_s = self.ctx.now_ns() / 1e9
+        self.ctx_ns = self.ctx.now_ns()
+        now_s = s.sim_time if self.ctx.params.policy_clock == "sim" else self.ctx_ns / 1e9
         ob = inputs["objects"]
         if ob is not None and ob.meta.index == s.index:
             self.vocabulary = ob.meta.vocabulary or self.vocabulary
@@ -152,11 +160,14 @@ class PlannerStage(Stage):
         new_frame = ob is not None and ob.meta.index == s.index and (ob.meta.index, ob.frame_id) != self.frame_key
         if self.waiting is not None and not (new_frame and ob.meta.index != self.waiting.view.index):
             self.policy.expire(now_s)
+            if self.ctx_ns > self.waiting.until_ns:  # no answer will come (on the VLM's clock): forget them
+                for i in self.waiting.ids:
+                    self.policy.pending.pop(i, None)
             answered = {a.id for a in self.inbox}
             if any(i in self.policy.pending and i not in answered for i in self.waiting.ids):
                 return None  # the robot stands still: the loop is waiting for the VLM
             w, self.waiting = self.waiting, None
-            self.wait_s += now_s - w.since_s
+            self.wait_s += (self.ctx_ns - w.since_ns) / 1e9
             view = dataclasses.replace(w.view, now_s=now_s, answers=self._take_answers())
             return self._decide(view, s, w.frame_id, w.rounds + 1)
         self.waiting = None  # (a new episode's frame: the old loop is void)
@@ -181,7 +192,8 @@ class PlannerStage(Stage):
             self.sent.update(r.kind for r in decision.requests)
             out["vlm_requests"] = [Out({}, m.VlmRequestMeta(
                 id=r.id, kind=r.kind, index=s.index, target=s.category, text=r.text, candidates=r.candidates,
-                points=r.points, deadline_ns=int(r.deadline_s * 1e9))) for r in decision.requests]
+                points=r.points, deadline_ns=self._deadline_ns(r.deadline_s, view.now_s)))
+                for r in decision.requests]
         if decision.queries is not None and "queries" in self.ctx.channels:
             out["queries"] = Out({}, m.QueriesMeta(index=s.index, episode=s.episode, labels=decision.queries))
         for rec in decision.records:
@@ -191,10 +203,16 @@ class PlannerStage(Stage):
         if wait:
             assert frame_id is not None
             ids = [r.id for r in decision.requests]
-            self.waiting = Waiting(dataclasses.replace(view, answers=[]), frame_id, ids, rounds, view.now_s)
+            last = max(r.deadline_s for r in decision.requests) + self.policy.cfg.answer_grace_s
+            self.waiting = Waiting(dataclasses.replace(view, answers=[]), frame_id, ids, rounds, self.ctx_ns,
+                                   self._deadline_ns(last, view.now_s))
             self._write({"t": round(view.now_s, 3), "index": view.index, "phase": self.policy.phase, "kind": "wait",
                          "reason": f"blocking on {len(ids)} VLM answers", "requests": ids, "frame": frame_id})
         return out
+
+    def _deadline_ns(self, deadline_s: float, now_s: float) -> int:
+        """A deadline of the policy's clock on the context's (the VLM stage's), the same time from now."""
+        return self.ctx_ns + int((deadline_s - now_s) * 1e9)
 
     def _write(self, rec: dict) -> None:
         if self.log is None:

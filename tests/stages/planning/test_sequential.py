@@ -119,3 +119,13 @@ def test_blocking_gives_up_waiting_when_the_question_expires() -> None:
 def test_blocking_needs_per_frame() -> None:
     with pytest.raises(ValueError, match="per_frame"):
         PlannerParams(blocking=True)
+
+
+def test_the_sim_clock_runs_the_policy_and_deadlines_go_out_on_the_context_clock() -> None:
+    planner = PlannerStage.for_test({"per_frame": True, "blocking": True, "policy_clock": "sim"}, dims={"F": 8},
+                                    rate_hz=30)
+    k, out = spin_until_asked(planner)
+    (req,) = out["vlm_requests"]
+    ahead_s = (req.meta.deadline_ns - time.monotonic_ns()) / 1e9  # the VLM stage's clock
+    assert 3.0 < ahead_s <= PolicyConfig().choose_deadline_s
+    assert planner.records[-1]["t"] == round(k / 30, 3)  # decided at the frame's sim time (the builder's step / 30)
