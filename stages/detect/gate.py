@@ -15,7 +15,7 @@ from stages.common import messages as m
 
 
 class AfterActionGate:
-    def __init__(self, reopen_s: float | None = 30.0) -> None:
+    def __init__(self, reopen_s: float | None = 60.0) -> None:
         self.reopen_s = reopen_s
         self.reopened = 0  # loops given up on (no command back within reopen_s)
         self.reset()

@@ -39,7 +39,8 @@ class DetectParams(StageParams):
     masks: bool = True  # box-prompted depth masks (the MobileSAM stand-in); false: the whole box
     # the synchronous agent's loop: detect a frame only once the action answering the last one is done
     after_action: bool = False
-    reopen_s: float | None = Field(default=30.0, gt=0)  # after_action: a loop lost this long is given up
+    # after_action: a loop lost this long is given up (longer than a blocking planner waits: 4 x (8 + 2) s)
+    reopen_s: float | None = Field(default=60.0, gt=0)
 
 
 class DetectStage(Stage):
