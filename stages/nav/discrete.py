@@ -55,7 +55,7 @@ class DiscreteConfig(BaseModel):
     arrive_m: float = Field(default=0.2, gt=0)  # within this of the path's end: arrived (under one step's length)
     escape: DiscreteEscapeConfig = DiscreteEscapeConfig()
     per_frame: bool = False  # one action per new path message (one loop), hold_action when nothing to do
-    hold_action: Literal["IDLE", "TURN_LEFT"] = "IDLE"  # per_frame: the action of a loop with nothing to do
+    hold_action: Literal["TURN_LEFT", "IDLE"] = "TURN_LEFT"  # per_frame: the action of a loop with nothing to do
 
 
 DEFAULT_DISCRETE = DiscreteConfig()

@@ -1,5 +1,5 @@
 """The synchronous baselines' navigation on plain messages: the path stage plans on every goal (the
-loop's frame) and answers every goal with a path; nav sends exactly one action per loop, an IDLE
+loop's frame) and answers every goal with a path; nav sends exactly one action per loop, a turn
 where there is nothing to do, and a blocked MoveForward counts as a bump."""
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ def per_frame_nav() -> NavStage:
     return NavStage.for_test({"executor": {"name": "discrete", "per_frame": True}}, dims={"P": 64})
 
 
-def test_one_action_per_loop_and_idle_when_there_is_nothing_to_do() -> None:
+def test_one_action_per_loop_and_a_turn_when_there_is_nothing_to_do() -> None:
     nav = per_frame_nav()
     g = goal("point", 1, 0.0, -3.0)
     out = nav.step({"state": state(1), "path": path(AHEAD, map_step=1), "goal": g})
@@ -46,9 +46,13 @@ def test_one_action_per_loop_and_idle_when_there_is_nothing_to_do() -> None:
     assert nav.step({"state": state(40, cmd_step=1), "path": path(AHEAD, map_step=1), "goal": g}) is None
     out = nav.step({"state": state(41, pose=(0.0, -0.25, 0.0, 0.0), cmd_step=1),
                     "path": path([], status="unreachable", map_step=41), "goal": g})
-    assert out["cmd"].meta.action == "IDLE" and out["nav_status"].meta.state == "unreachable"  # the loop closes
-    out = nav.step({"state": state(45, cmd_step=41), "path": path([], gid=2, map_step=45), "goal": goal("spin", 2)})
-    assert out["cmd"].meta.action == "TURN_LEFT"
+    assert out["cmd"].meta.action == "TURN_LEFT" and out["nav_status"].meta.state == "unreachable"  # the loop closes
+    out = nav.step({"state": state(45, cmd_step=41), "path": path([], gid=2, map_step=45), "goal": goal("idle", 2)})
+    assert out["cmd"].meta.action == "TURN_LEFT" and out["nav_status"].meta.state == "idle"
+    idle = NavStage.for_test({"executor": {"name": "discrete", "per_frame": True, "hold_action": "IDLE"}},
+                             dims={"P": 64})
+    out = idle.step({"state": state(1), "path": path([], gid=2, map_step=1), "goal": goal("idle", 2)})
+    assert out["cmd"].meta.action == "IDLE"
 
 
 def test_a_blocked_move_forward_is_a_bump() -> None:
