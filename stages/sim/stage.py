@@ -118,6 +118,8 @@ class SimStage(Stage):
                 self.sims[key] = Simulator(scene, navgrid_of(scene, self.limits.radius), self.camera, self.limits,
                                            threads=ctx.threads, success_distance=p.success_distance,
                                            time_limit_s=p.max_episode_s,
+                                           max_actions=p.max_actions if self.sync else None,
+                                           action_time_counts=not self.sync,
                                            shading=ShadingConfig(p.shading, p.exposure, p.blur_sigma, p.noise_std))
             self.sims[key].check(e)  # refuse a bad episode now, not halfway through the run
         self.lockstep = ctx.lockstep
@@ -209,6 +211,7 @@ class SimStage(Stage):
         self.cmd_ns = msg.write_ns
         if cmd.action is not None:
             self.actions += 1  # the `sync` budget counts discrete actions; velocities run on sim time
+            self.new_action = True
             act = Action[cmd.action]
             self.command = Command()
             if act is Action.STOP:
@@ -230,6 +233,7 @@ class SimStage(Stage):
         """One 1/30 s step: the held primitive's next command, or the held velocity command (unless
         the command watchdog finds it too old: then the robot stands still)."""
         cmd = self.command
+        in_action = self.primitive is not None  # (its closing idle step included)
         timeout = self.ctx.params.cmd_timeout_s
         if timeout is not None and not self.sync and self.primitive is None:
             stale = self.ctx.now_ns() - self.cmd_ns > timeout * 1e9
@@ -247,10 +251,11 @@ class SimStage(Stage):
             else:
                 cmd = nxt
         before = self.sim.path_m
-        self.collided = self.sim.apply(cmd)
+        self.collided = self.sim.apply(cmd, in_action=in_action)
         self._moved = self.sim.path_m - before
 
     def step(self, inputs: Inputs) -> Outputs | None:
+        self.new_action = False
         new = self._take_command(inputs["cmd"])
         if self.sync:
             if not new and not self.fresh:
@@ -262,8 +267,8 @@ class SimStage(Stage):
                         self._advance()  # a discrete action runs to its end: the world waited
                 else:
                     self._advance()
-                if self.actions >= self.ctx.params.max_actions and not self.sim.done:
-                    self.sim.time_out()  # the action budget is spent: that was the last one applied
+                if self.new_action:
+                    self.sim.count_action()  # the max_actions-th ends the episode: the last one applied
             render = True
         else:
             now = self.ctx.now_ns()
