@@ -2,7 +2,7 @@
 
     python -m pipeline eval --agent NAME[:MODES]=GRAPH [--agent ...] --episodes FILE [--modes sync,real]
         [--clock lockstep|wall] [--first K] [--limit N] [--seed S] [--set FIELD=VALUE ...] [--out DIR]
-        [--workers N] [--chunk K]
+        [--workers N] [--chunk K] [--sweep FIELD=V1,V2,...] [--ray ADDRESS]
     python -m pipeline report DIR [DIR ...] [--out DIR]
 """
 
@@ -16,6 +16,7 @@ from typing import Any
 
 from pipeline.errors import UserError
 from pipeline.evaluation.plan import CLOCKS, AgentSpec, Cell
+from pipeline.evaluation.sweep import Point
 
 DEFAULT_OUT = "runs/eval"
 
@@ -51,6 +52,9 @@ def add_commands(sub: Any) -> None:
                                                           "wall clock runs one at a time)")
     e.add_argument("--chunk", type=int, default=1, help="episodes per `pipeline run` (default 1: a run's setup "
                                                         "is paid per episode, a resume loses nothing)")
+    e.add_argument("--sweep", action="append", metavar="FIELD=V1,V2,...",
+                   help="run every agent at each value of a graph field (as --set FIELD=V), each as NAME@LEAF=V, "
+                        "e.g. stages.vlm.latency.fixed_ms=0,300,1000,3000")
     e.set_defaults(fn=cmd_eval)
     r = sub.add_parser("report", help="rebuild table.json, report.md and the plots from eval folders")
     r.add_argument("dirs", nargs="+", metavar="DIR")
@@ -70,8 +74,9 @@ def _check_counts(args: argparse.Namespace) -> None:
 
 def cmd_eval(args: argparse.Namespace) -> int:
     from pipeline.evaluation.execute import run_plan
-    from pipeline.evaluation.plan import parse_agent, parse_modes, plan_cell, read_refs
+    from pipeline.evaluation.plan import parse_agent, parse_modes, read_refs
     from pipeline.evaluation.report import write_report
+    from pipeline.evaluation.sweep import expand, parse_sweep, plan_cells
     from pipeline.runfolder import write_json
 
     _check_counts(args)
@@ -79,17 +84,17 @@ def cmd_eval(args: argparse.Namespace) -> int:
     clock = args.clock or ("lockstep" if has_lockstep else "wall")
     if clock == "lockstep" and not has_lockstep:
         raise UserError("--clock lockstep: this runtime has no lockstep clock yet (use --clock wall)")
-    agents = [parse_agent(a) for a in args.agent]
-    dup = next((a.name for i, a in enumerate(agents) if a.name in [b.name for b in agents[:i]]), None)
+    given = [parse_agent(a) for a in args.agent]
+    dup = next((a.name for i, a in enumerate(given) if a.name in [b.name for b in given[:i]]), None)
     if dup:
         raise UserError(f"--agent {dup}: named twice")
+    agents = expand(given, parse_sweep(args.sweep))
     modes = parse_modes(args.modes)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a folder")
-    refs = read_refs(args.episodes)
-    cells = [plan_cell(a, m, clock, args.episodes, args.set, args.seed, args.first, args.limit, out, refs)
-             for a in agents for m in modes if a.modes is None or m in a.modes]
+    cells = plan_cells(agents, modes, clock, args.episodes, args.set, args.seed, args.first, args.limit, out,
+                       read_refs(args.episodes))
     if not cells:
         raise UserError(f"--modes {args.modes}: no agent has any of these modes")
     if args.workers > 1 and clock == "wall" and "real" in modes:
@@ -114,7 +119,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def _eval_meta(args: argparse.Namespace, out: Path, agents: list[AgentSpec], modes: tuple[str, ...], clock: str,
+def _eval_meta(args: argparse.Namespace, out: Path, agents: list[AgentSpec | Point], modes: tuple[str, ...], clock: str,
                cells: list[Cell]) -> dict[str, Any]:
     """eval.json: what ran, where, with what; the agents of earlier evals into the folder are kept."""
     from pipeline.evaluation.provenance import provenance
@@ -122,9 +127,14 @@ def _eval_meta(args: argparse.Namespace, out: Path, agents: list[AgentSpec], mod
 
     old = read_json_or_none(out / "eval.json") or {}
     command = ["python", "-m", "pipeline", *sys.argv[1:]] if sys.argv[0].endswith("__main__.py") else sys.argv
-    declared = {a.name: {"graph": a.graph, "modes": list(a.modes or modes),
-                         "graph_hash": {c.mode: c.graph_hash for c in cells if c.agent == a.name}} for a in agents}
+    declared = {}
+    for a in agents:
+        spec = a.agent if isinstance(a, Point) else a  # a sweep's point: its agent under the point's name
+        declared[spec.name] = {"graph": spec.graph, "modes": list(spec.modes or modes),
+                               "graph_hash": {c.mode: c.graph_hash for c in cells if c.agent == spec.name},
+                               **({"sweep": a.meta()} if isinstance(a, Point) else {})}
     return {"command": command, "episodes_file": args.episodes, "modes": list(modes), "clock": clock,
+            "sweep": args.sweep[0] if args.sweep else None,
             "seed": args.seed, "started": time.time(), **provenance(),
             "agents": {**old.get("agents", {}), **declared}}
 

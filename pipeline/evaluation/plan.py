@@ -66,11 +66,13 @@ class Cell:
     stride: int
     takers: list[str]  # the stages that take the episode params (`first`, `stride`, `limit`)
     folder: Path = field(default_factory=Path)
+    sweep: dict[str, str] | None = None  # a sweep's point: its agent, field and value (pipeline.evaluation.sweep)
 
     def marker(self) -> dict[str, Any]:
         """What a run of this cell records beside its folder (and what a rerun compares)."""
         return {"agent": self.agent, "mode": self.mode, "clock": self.clock, "graph": self.graph,
-                "graph_hash": self.graph_hash, "seed": self.seed, "episodes_file": self.episodes_file}
+                "graph_hash": self.graph_hash, "seed": self.seed, "episodes_file": self.episodes_file,
+                **({"sweep": self.sweep} if self.sweep else {})}
 
 
 def parse_agent(text: str) -> AgentSpec:

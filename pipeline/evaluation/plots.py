@@ -87,3 +87,33 @@ def plot_per_category(data: dict[str, dict[str, dict[str, float | int]]], path: 
     if cells:
         ax.legend()
     _save(fig, data, path)
+
+
+def plot_sweep(field: str, data: dict[str, Any], path: Path) -> None:
+    """SR and SCT (rows) against the swept value, sync and real side by side (columns), one line
+    per agent with its 95% interval; the values evenly spaced in their order (0, 300, 1000, 3000)."""
+    modes = [m for m in ("sync", "real") if any(m in a for a in data["agents"].values())] or ["real"]
+    values = data["values"]
+    fig, axes = plt.subplots(2, len(modes), figsize=(5 * len(modes) + 1, 7), squeeze=False)
+    for col, mode in enumerate(modes):
+        for row, (key, title) in enumerate((("success_rate", "SR"), ("sct", "SCT"))):
+            ax = axes[row][col]
+            for agent, by_mode in data["agents"].items():
+                pts = [(values.index(e["value"]), e[key]) for e in by_mode.get(mode, []) if e.get(key)
+                       and e[key].get("value") is not None]
+                if not pts:
+                    continue
+                xs = [x for x, _ in pts]
+                ys = [f["value"] for _, f in pts]
+                lo = [f["value"] - f["ci95"][0] if f["ci95"][0] is not None else 0.0 for _, f in pts]
+                hi = [f["ci95"][1] - f["value"] if f["ci95"][1] is not None else 0.0 for _, f in pts]
+                ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", capsize=3, label=agent)
+            ax.set_xticks(range(len(values)), values)
+            ax.set_ylim(0, 1)
+            ax.set_xlabel(data["label"])
+            ax.set_ylabel(title)
+            ax.set_title(f"{title} against {data['label']}, {mode}")
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend()
+    fig.suptitle(field)
+    _save(fig, data, path)

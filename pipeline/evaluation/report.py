@@ -14,6 +14,7 @@ from typing import Any
 
 from pipeline.evaluation import plots
 from pipeline.evaluation.records import CellRecords, read_eval, read_json_or_none
+from pipeline.evaluation.sweep import sweep_section
 from pipeline.evaluation.table import build_table
 from pipeline.runfolder import write_json
 
@@ -22,18 +23,25 @@ DASH = "-"
 Cells = dict[str, dict[str, CellRecords | None]]
 
 
-def gather(dirs: list[Path]) -> tuple[Cells, list[dict[str, Any]]]:
-    """The cells of every folder; an agent name met again in a later folder becomes NAME@FOLDER."""
+def gather(dirs: list[Path]) -> tuple[Cells, list[dict[str, Any]], dict[str, dict[str, Any]]]:
+    """The cells of every folder, their provenance, and the sweep's points among them (cell name ->
+    agent, field, value); an agent name met again in a later folder becomes NAME@FOLDER."""
     cells: Cells = {}
     metas = []
+    points: dict[str, dict[str, Any]] = {}
     for d in dirs:
         meta = read_json_or_none(d / "eval.json") or {}
         metas.append({"folder": str(d), **{k: meta.get(k) for k in ("machine", "commit", "command", "clock",
                                                                        "episodes_file", "seed")}})
+        declared = meta.get("agents", {}) if isinstance(meta, dict) else {}
         for name, modes in read_eval(d).items():
-            cells[name if name not in cells else f"{name}@{d.name}"] = modes
+            key = name if name not in cells else f"{name}@{d.name}"
+            cells[key] = modes
+            point = declared.get(name, {}).get("sweep") if isinstance(declared.get(name), dict) else None
+            if isinstance(point, dict):
+                points[key] = point
     modes = list(dict.fromkeys(m for v in cells.values() for m in v))
-    return {n: {m: v.get(m) for m in modes} for n, v in cells.items()}, metas
+    return {n: {m: v.get(m) for m in modes} for n, v in cells.items()}, metas, points
 
 
 def _pct(f: dict[str, Any] | None, scale: float = 100.0, digits: int = 1) -> str:
@@ -108,6 +116,40 @@ def figures(cells: Cells, t: dict[str, Any]) -> dict[str, Any]:
             "per_category": per_cat, "end_reasons": reasons}
 
 
+def sweep_png(s: dict[str, Any]) -> str:
+    return f"sweep_{s['label']}.png"
+
+
+def sweep_lines(sweeps: dict[str, Any]) -> list[str]:
+    """Per swept field: SR and SCT at each value, sync and real side by side, and the PNG."""
+    out: list[str] = []
+    for field, s in sweeps.items():
+        modes = [m for m in ("sync", "real") if any(m in a for a in s["agents"].values())]
+        head = ["agent", s["label"], *[f"{k} {m}" for k in ("episodes", "SR", "SCT") for m in modes]]
+        if len(modes) == 2:
+            head += ["SR real - sync", "SCT real - sync"]
+        out += ["", f"## SR and SCT against `{field}`", "",
+                f"Each agent run at each value of `{field}` (as `--set {field}=V`; its folders `NAME@{s['label']}=V`"
+                "), percent with 95% intervals; the difference paired on the episodes both modes finished.", "",
+                "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for agent, by_mode in s["agents"].items():
+            for v in s["values"]:
+                at = {m: next((e for e in by_mode.get(m, []) if e["value"] == v), None)
+                      for m in (*modes, "real_minus_sync")}
+                if not any(at.values()):
+                    continue
+                cells = [agent, v]
+                cells += [str(at[m]["episodes"]) if at[m] else DASH for m in modes]
+                cells += [_pct(at[m]["success_rate"]) if at[m] else DASH for m in modes]
+                cells += [_pct(at[m]["sct"]) if at[m] else DASH for m in modes]
+                if len(modes) == 2:
+                    d = at["real_minus_sync"]
+                    cells += [_pct(d["sr_diff"]) if d else DASH, _pct(d["sct_diff"]) if d else DASH]
+                out.append("| " + " | ".join(cells) + " |")
+        out += ["", f"![SR and SCT against {s['label']}]({sweep_png(s)})"]
+    return out
+
+
 def _provenance(metas: list[dict[str, Any]]) -> list[str]:
     out = []
     for m in metas:
@@ -162,6 +204,7 @@ def render(t: dict[str, Any], figs: dict[str, Any], metas: list[dict[str, Any]],
               for k, c in cats.items() for cat, v in c.items()]
     lines += ["", "![SR per category](per_category.png)", "", "| agent mode | end reasons |", "|---|---|"]
     lines += [f"| {k} | {', '.join(f'{r}: {n}' for r, n in v.items())} |" for k, v in reasons.items()]
+    lines += sweep_lines(t.get("sweeps", {}))
     lines += ["", "## Where it ran", "", *_provenance(metas)]
     notes = _notes(cells)
     if notes:
@@ -170,10 +213,13 @@ def render(t: dict[str, Any], figs: dict[str, Any], metas: list[dict[str, Any]],
 
 
 def write_report(dirs: list[Path], out: Path, seed: int) -> dict[str, Path]:
-    cells, metas = gather(dirs)
+    cells, metas, points = gather(dirs)
     out.mkdir(parents=True, exist_ok=True)
     t = build_table(cells, seed, {"folders": metas})
+    t["sweeps"] = sweep_section(points, t["agents"])
     write_json(out / "table.json", t)
+    for field, s in t["sweeps"].items():
+        plots.plot_sweep(field, s, out / sweep_png(s))
     figs = figures(cells, t)
     plots.plot_time_breakdown(figs["time_breakdown"], out / "time_breakdown.png")
     plots.plot_blind_gaps(figs["blind_gaps"], out / "blind_gaps.png")
