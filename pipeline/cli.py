@@ -14,7 +14,7 @@ from pathlib import Path
 from pipeline.checks import resolve_graph
 from pipeline.control import request
 from pipeline.errors import UserError
-from pipeline.evaluation.cli import add_commands
+from pipeline.evaluation.cli import add_commands, episode_pictures
 from pipeline.graph import Graph, load_graph
 from pipeline.impl import ImplError, resolve_impl
 from pipeline.profile import format_table
@@ -128,6 +128,7 @@ def write_plots(run_dir: Path, profile: dict) -> None:
 
     plot_timeline(read_json(run_dir / "trace.json"), run_dir / "timeline.png")
     plot_blind_gaps(profile, run_dir / "blind_gaps.png")
+    episode_pictures(run_dir)  # RUN/episodes/ID.png: the top-down picture of each episode
 
 
 def cmd_status(args: argparse.Namespace) -> int:

@@ -63,6 +63,13 @@ def add_commands(sub: Any) -> None:
     r.set_defaults(fn=cmd_report)
 
 
+def episode_pictures(run_dir: Path) -> None:
+    """`pipeline run`'s top-down picture of each episode (pipeline.evaluation.pictures), imported when drawn."""
+    from pipeline.evaluation.pictures import run_pictures
+
+    run_pictures(run_dir)
+
+
 def _check_counts(args: argparse.Namespace) -> None:
     for flag, low in (("first", 0), ("limit", 1), ("workers", 1), ("chunk", 1)):
         v = getattr(args, flag)
@@ -74,6 +81,7 @@ def _check_counts(args: argparse.Namespace) -> None:
 
 def cmd_eval(args: argparse.Namespace) -> int:
     from pipeline.evaluation.execute import run_plan
+    from pipeline.evaluation.pictures import gather_pictures
     from pipeline.evaluation.plan import parse_agent, parse_modes, read_refs
     from pipeline.evaluation.report import write_report
     from pipeline.evaluation.sweep import expand, parse_sweep, plan_cells
@@ -113,6 +121,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         return 130
     paths = write_report([out], out, args.seed if args.seed is not None else 0)
     print(f"table: {paths['table']}\nreport: {paths['report']}")
+    pictures = sum(gather_pictures(c.folder) for c in cells)
+    print(f"episode pictures: {pictures} in {out}/NAME/MODE/episodes/")
     if failed:
         print(f"error: {len(failed)} runs did not finish (see their .log); rerun to retry them", file=sys.stderr)
         return 1

@@ -20,7 +20,7 @@ SUPERSEDED = "superseded"  # where a rerun moves runs of another graph hash or s
 DETECTOR_IMPL = ":DetectStage"  # the profile's stage whose blind gaps are the agent's detection gaps
 
 
-def _jsonl(path: Path) -> Iterator[dict[str, Any]]:
+def read_jsonl(path: Path) -> Iterator[dict[str, Any]]:
     try:
         text = path.read_text()
     except OSError:
@@ -45,11 +45,11 @@ def read_rows(run_dir: Path) -> list[dict[str, Any]]:
     """The run's finished episodes (rows with `success`), in the run's order."""
     merged = run_dir / "episodes.jsonl"
     if merged.exists():
-        rows = list(_jsonl(merged))
+        rows = list(read_jsonl(merged))
     else:
         by_key: dict[Any, dict[str, Any]] = {}
         for path in sorted((run_dir / "records" / "episodes").glob("*.jsonl")):
-            for row in _jsonl(path):
+            for row in read_jsonl(path):
                 by_key.setdefault(row.pop("key", None), {}).update(row)
         rows = [by_key[k] for k in sorted(by_key, key=lambda k: (isinstance(k, str), k))]
     return [r for r in rows if "success" in r and "episode_id" in r]

@@ -5,7 +5,8 @@ Writes `map` (obstacles, explored, navigable; centred on the episode's start, th
 meta), `frontiers` (waypoints, padded, count in meta) and `objects` (the object graph as msgpack
 meta). A new episode (obs meta `index`) starts empty maps; the finished episode's object graph is
 appended to the run folder's objects.jsonl (a swapped or restarted mapper appends again: the last
-line of an episode index wins).
+line of an episode index wins), its map and the path driven written to maps/INDEX.npz
+(stages.mapping.episode_map: what the episode's top-down picture is drawn from).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from pydantic import Field
 
 from pipeline.stage import Inputs, Out, Outputs, Received, Stage, StageContext, StageParams
 from stages.common import messages as m
+from stages.mapping.episode_map import PathTrack, write_episode_map
 from stages.mapping.frontiers import extract_frontiers
 from stages.mapping.object_graph import GraphConfig, ObjectGraph
 from stages.mapping.obstacle_map import MapConfig, ObstacleMap
@@ -61,6 +63,7 @@ class MapperStage(Stage):
         self.detection_messages = 0
         self.target_labels: list[str] = []
         self.off_map = False
+        self.track = PathTrack()
 
     def step(self, inputs: Inputs) -> Outputs | None:
         obs = inputs["obs"]
@@ -71,6 +74,7 @@ class MapperStage(Stage):
         cam = meta.camera
         if meta.index != self.episode:
             self._reset(meta.index, meta.episode, pose, cam)
+        self.track.add(pose)
         try:
             self.map.update(np.asarray(obs.arrays["depth"]), pose, cam.hfov_deg, cam.height, cam.min_depth,
                             cam.max_depth, cam.floor_y)
@@ -123,6 +127,7 @@ class MapperStage(Stage):
             f.write(json.dumps({"index": self.episode, "episode": self.episode_id,
                                 "detection_messages": self.detection_messages,
                                 "objects": self.graph.to_message()}) + "\n")
+        write_episode_map(self.ctx.run_dir, self.episode, self.episode_id, self.map, self.track)
 
     def teardown(self) -> None:
         self._dump()
