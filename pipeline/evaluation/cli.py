@@ -55,6 +55,9 @@ def add_commands(sub: Any) -> None:
     e.add_argument("--sweep", action="append", metavar="FIELD=V1,V2,...",
                    help="run every agent at each value of a graph field (as --set FIELD=V), each as NAME@LEAF=V, "
                         "e.g. stages.vlm.latency.fixed_ms=0,300,1000,3000")
+    e.add_argument("--ray", metavar="ADDRESS", help="run the episodes as Ray tasks on the cluster at ADDRESS "
+                                                   "(HOST:PORT of its head; pip install '.[ray]'); --workers is then "
+                                                   "the cluster's CPUs")
     e.set_defaults(fn=cmd_eval)
     r = sub.add_parser("report", help="rebuild table.json, report.md and the plots from eval folders")
     r.add_argument("dirs", nargs="+", metavar="DIR")
@@ -105,7 +108,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
                        read_refs(args.episodes))
     if not cells:
         raise UserError(f"--modes {args.modes}: no agent has any of these modes")
-    if args.workers > 1 and clock == "wall" and "real" in modes:
+    if args.ray and args.workers > 1:
+        print(f"note: --workers {args.workers} is ignored with --ray: the cluster's CPUs decide how many run at once")
+    elif args.workers > 1 and clock == "wall" and "real" in modes:
         print(f"note: --workers {args.workers} applies to sync runs; real mode on the wall clock runs one episode "
               "at a time (episodes sharing the CPUs would slow each other's world)")
     out.mkdir(parents=True, exist_ok=True)
@@ -113,8 +118,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
     for c in cells:
         print(f"{c.agent} {c.mode}: {len(c.episodes)} episodes, {c.graph} --clock {c.clock}, graph hash "
               f"{c.graph_hash}", flush=True)
+    say = lambda s: print(s, flush=True)  # noqa: E731
     try:
-        failed = run_plan(cells, args.workers, args.chunk, lambda s: print(s, flush=True))
+        if args.ray:
+            from pipeline.evaluation.ray_runner import run_plan_ray
+
+            failed = run_plan_ray(cells, args.chunk, say, args.ray)
+        else:
+            failed = run_plan(cells, args.workers, args.chunk, say)
     except KeyboardInterrupt:
         print(f"interrupted: rerun the same command to complete {out} (finished episodes are kept)",
               file=sys.stderr)

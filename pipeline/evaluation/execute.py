@@ -148,7 +148,7 @@ class CellProgress:
         done = dict(self.state.kept)
         planned = {e.key for e in self.state.cell.episodes}
         for p in self.state.pending:
-            if p.proc is not None:
+            if p.started is not None:
                 for r in read_rows(p.run_dir):
                     key = (str(r.get("scene_id")), str(r["episode_id"]))
                     if key in planned:
@@ -176,7 +176,7 @@ def _start(p: Pending) -> None:
                               start_new_session=True)
 
 
-def _finish(p: Pending, rc: int, stopped: bool = False) -> str:
+def _finish(p: Pending, rc: int, stopped: bool = False, **extra: Any) -> str:
     """Record how the run ended: done (every planned episode finished), interrupted (by a signal, or
     stopped before its last episode), or failed."""
     p.rc = rc
@@ -186,7 +186,7 @@ def _finish(p: Pending, rc: int, stopped: bool = False) -> str:
     missing = [e.episode_id for e in p.episodes if e.episode_id not in got]
     state = "done" if rc == 0 and not missing else "interrupted" if stopped or rc in (130, -signal.SIGINT) \
         else "failed"
-    p.write_marker(state, rc=rc, missing=missing, ended=time.time())
+    p.write_marker(state, rc=rc, missing=missing, ended=time.time(), **extra)
     return state
 
 
@@ -260,19 +260,29 @@ def run_plan(cells: list[Cell], workers: int, chunk: int, say: Say, out: TextIO 
     live = out.isatty() if live is None else live
     failed: list[Pending] = []
     for cell in cells:
-        state = resume(cell, chunk)
-        name = f"{cell.agent} {cell.mode}"
-        if state.superseded:
-            say(f"{name}: {state.superseded} episodes finished with another graph or seed (not hash "
-                f"{cell.graph_hash}, seed {cell.seed}): moved to {cell.folder / SUPERSEDED}, run again")
-        if state.kept:
-            say(f"{name}: {len(state.kept)} of {len(cell.episodes)} episodes already finished (graph hash "
-                f"{cell.graph_hash}, seed {cell.seed}): skipped")
+        state = resume_and_say(cell, chunk, say)
         if not state.pending:
             continue
         n = workers if cell.clock != "real" else 1  # wall-clock real runs alone: they share the CPUs
         failed += run_cell(state, n, out, live)
+    say_failed(failed, say)
+    return failed
+
+
+def resume_and_say(cell: Cell, chunk: int, say: Say) -> CellState:
+    """resume(), saying what it kept and what it moved aside."""
+    state = resume(cell, chunk)
+    name = f"{cell.agent} {cell.mode}"
+    if state.superseded:
+        say(f"{name}: {state.superseded} episodes finished with another graph or seed (not hash "
+            f"{cell.graph_hash}, seed {cell.seed}): moved to {cell.folder / SUPERSEDED}, run again")
+    if state.kept:
+        say(f"{name}: {len(state.kept)} of {len(cell.episodes)} episodes already finished (graph hash "
+            f"{cell.graph_hash}, seed {cell.seed}): skipped")
+    return state
+
+
+def say_failed(failed: list[Pending], say: Say) -> None:
     for p in failed:
         say(f"{p.cell.agent} {p.cell.mode}: run {p.run_dir} failed (exit {p.rc}): "
             f"{_last_line(p.cell.folder / f'{p.name}.log')}")
-    return failed
