@@ -31,3 +31,6 @@ def test_eval_one_episode(tmp_path: Path) -> None:
     assert marker["state"] == "done" and marker["seed"] == 1 and marker["clock"] == "lockstep"
     assert (out / "rtnav" / "real" / "r0000" / "summary.json").exists()
     assert "| rtnav | -/1 | - |" in (out / "report.md").read_text()
+    picture = out / "rtnav" / "real" / "episodes" / "0-0.png"  # drawn by the run, gathered by the eval
+    assert picture.read_bytes() == (out / "rtnav" / "real" / "r0000" / "episodes" / "0-0.png").read_bytes()
+    assert (out / "rtnav" / "real" / "r0000" / "maps" / "0.npz").exists()  # the mapper's dump it is drawn from
