@@ -113,6 +113,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
     elif args.workers > 1 and clock == "wall" and "real" in modes:
         print(f"note: --workers {args.workers} applies to sync runs; real mode on the wall clock runs one episode "
               "at a time (episodes sharing the CPUs would slow each other's world)")
+    if args.ray:
+        from pipeline.evaluation.ray_runner import check_address
+
+        check_address(args.ray)  # before the folder is touched
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "eval.json", _eval_meta(args, out, agents, modes, clock, cells))
     for c in cells:

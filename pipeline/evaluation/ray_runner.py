@@ -20,6 +20,7 @@ from __future__ import annotations
 import io
 import os
 import shutil
+import socket
 import sys
 import tarfile
 import time
@@ -33,10 +34,23 @@ from pipeline.evaluation.ray_task import run_remote
 REALTIME = "rtnav_realtime"  # the custom resource of a wall-clock real run: one per node
 RETRIES = 3  # times Ray runs a task again whose worker or node was lost
 POLL_S = 1.0
+CONNECT_S = 10.0
+
+
+def check_address(address: str) -> None:
+    """One line now if nothing answers at HOST:PORT (Ray's own connect retries for minutes)."""
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise UserError(f"--ray {address}: expected HOST:PORT of the cluster's head, e.g. 10.0.0.5:6379")
+    try:
+        socket.create_connection((host, int(port)), timeout=CONNECT_S).close()
+    except OSError as exc:
+        raise UserError(f"--ray {address}: no Ray head answers there ({exc.strerror or exc})") from None
 
 
 def connect(address: str) -> Any:
     """ray, connected to the cluster at `address` (never starting one here); usage stats off."""
+    check_address(address)
     os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
     try:
         import ray

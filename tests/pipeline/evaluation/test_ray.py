@@ -18,8 +18,9 @@ from pathlib import Path
 
 import pytest
 
+from pipeline.errors import UserError
 from pipeline.evaluation.execute import Pending, _finish
-from pipeline.evaluation.ray_runner import _gather
+from pipeline.evaluation.ray_runner import _gather, check_address
 from pipeline.evaluation.ray_task import run_remote
 from tests.pipeline.evaluation.builders import cell, refs
 
@@ -84,6 +85,12 @@ def test_task_body_and_gathering(tmp_path: Path) -> None:
     assert marker["state"] == "done" and marker["ray_node"] and marker["command"] == p.command()
     _gather(p, run_remote([sys.executable, "-c", FAKE_RUN, "3", "--out", "x"], p.name, str(tmp_path)))  # a retry
     assert _files(p.run_dir) == ["episodes.jsonl", "episodes/0-2.png"] and _finish(p, 3) == "failed"
+
+
+def test_address_checked_in_one_line() -> None:
+    for address, msg in (("127.0.0.1:1", "no Ray head answers there"), ("nohost", "expected HOST:PORT")):
+        with pytest.raises(UserError, match=msg):
+            check_address(address)
 
 
 def _can_namespace() -> bool:
