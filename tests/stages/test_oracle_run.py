@@ -21,7 +21,7 @@ def episode_file(tmp_path_factory: pytest.TempPathFactory) -> str:
     return str(write_split(out, "val_mini", generate(seed=9, scenes=1, per_scene=2), list(TARGETS)))
 
 
-@pytest.mark.parametrize("clock", ["real", "sync"])
+@pytest.mark.parametrize("clock", ["real", pytest.param("sync", marks=pytest.mark.long)])  # sync: test_rtnav_run
 def test_oracle_episode_under_the_supervisor(tmp_path: Path, episode_file: str, clock: str) -> None:
     doc = load_doc(Path(__file__).parents[2] / "profiles" / "oracle.yaml")
     p = Pipeline(tmp_path, doc, clock=clock, extra=["--episodes", episode_file, "--limit", "1"])

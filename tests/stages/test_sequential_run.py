@@ -16,7 +16,7 @@ from tests.pipeline.harness import Pipeline, processes_mentioning
 ROOT = Path(__file__).parents[2]
 VAL_MINI = ROOT / "data" / "objectnav" / "val_mini" / "val_mini.json.gz"
 ACTIONS = 24
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.long]  # 93 s on the 2-core VM, 55 of them the processes' start
 
 
 @pytest.mark.skipif(not VAL_MINI.exists(), reason="no val_mini episodes (make data)")

@@ -106,6 +106,7 @@ def _jsonl(path: Path) -> list[dict]:
 
 
 @pytest.mark.slow
+@pytest.mark.long  # 103 s on the 2-core VM: Ray's head and workers take 30 s to start
 @pytest.mark.skipif(not Path(EPISODES).exists(), reason="no val_mini episodes (make data)")
 @pytest.mark.skipif(not _can_namespace(), reason="needs root, unshare and ip (a network namespace)")
 def test_ray_eval_equals_local(tmp_path: Path) -> None:
