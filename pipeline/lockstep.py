@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import time
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -114,14 +115,15 @@ class StageRecord:
     messages: int = 0
 
     def chain(self, port: str, commit_ns: int, msgs: list) -> None:
-        """Extend the digest chain with what was published: stamp, port, arrays' bytes, meta."""
+        """Extend the digest chain (sha256) with what was published: stamp, port, each array's dtype, shape
+        and CRC-32 of its bytes (a map is megabytes: CRC-32 is 7x cheaper than hashing it), the meta."""
         h = hashlib.sha256(self.digest.encode())
         h.update(commit_ns.to_bytes(8, "little", signed=True))
         h.update(port.encode())
         for arrays, meta, _out in msgs:
             for name in sorted(arrays):
-                h.update(name.encode())
-                h.update(np.ascontiguousarray(arrays[name]).tobytes())
+                a = np.ascontiguousarray(arrays[name])
+                h.update(f"{name}:{a.dtype.str}:{a.shape}:{zlib.crc32(a.reshape(-1).view(np.uint8))}".encode())
             h.update(msgpack.packb(meta, default=str))
             self.messages += 1
         self.digest = h.hexdigest()
