@@ -21,15 +21,6 @@ from pipeline.evaluation.sweep import Point
 DEFAULT_OUT = "runs/eval"
 
 
-def lockstep_available() -> bool:
-    """Whether this runtime's `pipeline run --clock` takes `lockstep` (the lockstep issue)."""
-    from pipeline.cli import build_parser
-
-    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
-    clock = next(a for a in sub.choices["run"]._actions if "--clock" in a.option_strings)
-    return "lockstep" in (clock.choices or ())
-
-
 def add_commands(sub: Any) -> None:
     """Register `eval` and `report` on the CLI's subparsers."""
     e = sub.add_parser("eval", help="run agents over episodes in sync and real mode; table.json, report.md")
@@ -38,8 +29,8 @@ def add_commands(sub: Any) -> None:
                         "'-' in sync)")
     e.add_argument("--episodes", required=True, help="the episode file")
     e.add_argument("--modes", default="sync,real", help="sync, real or both (default sync,real)")
-    e.add_argument("--clock", choices=list(CLOCKS), default=None,
-                   help="real mode's clock: lockstep (virtual time; the default where the runtime has it) or wall")
+    e.add_argument("--clock", choices=list(CLOCKS), default="lockstep",
+                   help="real mode's clock: lockstep (virtual time, the default) or wall")
     e.add_argument("--first", type=int, help="start at this episode of the file (0-based)")
     e.add_argument("--limit", type=int, help="at most this many episodes")
     e.add_argument("--seed", type=int, help="set on every seed param of the graphs (stand-ins' noise); the "
@@ -91,10 +82,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from pipeline.runfolder import write_json
 
     _check_counts(args)
-    has_lockstep = lockstep_available()
-    clock = args.clock or ("lockstep" if has_lockstep else "wall")
-    if clock == "lockstep" and not has_lockstep:
-        raise UserError("--clock lockstep: this runtime has no lockstep clock yet (use --clock wall)")
+    clock = args.clock or "lockstep"
     given = [parse_agent(a) for a in args.agent]
     dup = next((a.name for i, a in enumerate(given) if a.name in [b.name for b in given[:i]]), None)
     if dup:
