@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import glob
 import itertools
 import os
 
@@ -29,7 +31,16 @@ def no_leftovers_per_test(request: pytest.FixtureRequest):
         pytest.fail(f"{request.node.name} left shared-memory objects behind: {left}")
 
 
+# rclpy's libraries load the LTTng tracer, which makes /dev/shm/lttng-ust-wait-* the first time a process
+# imports them (here: collecting the ROS 2 tests); the suite removes those it brought into being
+LTTNG_WAIT = "/dev/shm/lttng-ust-wait-*"
+_lttng_before = set(glob.glob(LTTNG_WAIT))
+
+
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    for path in set(glob.glob(LTTNG_WAIT)) - _lttng_before:
+        with contextlib.suppress(OSError):
+            os.unlink(path)
     left = list_objects(TEST_PREFIX)
     if left:
         print(f"\nFAIL: the test suite left shared-memory objects behind: {left}")
