@@ -154,8 +154,8 @@ class Schedule:
                 times.append(lane.pending.commit_ns)
             elif lane.ticker is not None:
                 times.append(max(lane.ticker.due_ns(), self.now))
-            elif self._triggered(lane):
-                times.append(self.now)
+            elif self._triggered(lane):  # a stage starts once an instant: a second trigger waits 1 ns
+                times.append(self.now + 1 if lane.last_start == self.now else self.now)
         return min(times) if times else None
 
     def _triggered(self, lane: Lane) -> bool:

@@ -119,3 +119,4 @@ def test_a_failing_step_ends_the_run_with_its_figures_written_and_nothing_left(t
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["gave_up"] == "relay" and summary["mode"] == "lockstep"
     assert json.loads((tmp_path / "run" / "profile.json").read_text())["stages"]["relay"]["steps"] == 5
+
