@@ -112,7 +112,7 @@ class LockstepRun:
     def _source(self) -> tuple[str | None, Stage | None]:
         """The stage that owns the episodes, set up once (None: the graph has none: one segment)."""
         for name, r in self.impls.items():
-            if all(hasattr(r.cls, m) for m in ("episode_count", "start_episode", "episode_running")):
+            if issubclass(r.cls, EpisodeSource):
                 ctx = make_context(self.graph, name, r, self.run_id, self.run_dir)
                 ctx.clock_ns = VirtualClock()
                 ctx.latency = self.models[name]
