@@ -210,8 +210,6 @@ class Schedule:
         r.stats.steps += 1
         if flags & FLAG_BUDGET_MISS:
             r.stats.budget_misses += 1
-        if primary is not None:
-            r._last_trigger_seq = max(r._last_trigger_seq, primary.seq)
         if latency == 0:
             self._commit(lane)
 
@@ -259,9 +257,6 @@ class Segment:
 
     def __init__(self, graph: Graph, impls: dict[str, Resolved], run_id: str, run_dir: Path | None,
                  kept: dict[str, Stage], models: dict[str, LatencyModel]):
-        self.graph = graph
-        self.run_id = run_id
-        self.order = topological_order(graph)
         self.channels: dict[str, Channel] = {}
         self.attached: list[Channel] = []
         self.fresh: dict[str, Stage] = {}
@@ -269,7 +264,7 @@ class Segment:
         self.clock = VirtualClock()
         try:
             self.channels = create_graph_channels(run_id, graph)
-            for name in self.order:
+            for name in topological_order(graph):
                 decl = graph.stages[name]
                 readers, writers = attach_readers(run_id, graph, name), attach_writers(run_id, graph, name)
                 self.attached += [*readers.values(), *writers.values()]
