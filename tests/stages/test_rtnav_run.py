@@ -53,6 +53,12 @@ def test_rtnav_reaches_its_target_in_real_time(tmp_path: Path, episode_file: str
     assert summary["success_rate"] == 1.0 and summary["sim_missed_ticks_fraction"] < 0.2, summary
 
 
+# Not in `make test` (`make test-long`): its outcome rides on the wall clock. The 10 Hz planner decides
+# between actions that take no wall time, so how many actions fall between two decisions depends on the
+# machine's speed; on a quiet machine (CI at e38aa1b, and here twice after) the robot passed the TV side
+# on and explored the flat to its end without a detection ("stop: explored"), where four runs under load
+# had found it. A deterministic version needs `sync` on the lockstep clock (issue 22's coordinator).
+@pytest.mark.long
 def test_rtnav_with_discrete_actions_in_sync_mode(tmp_path: Path, episode_file: str) -> None:
     """The synchronous baselines' executor: the same agent, the nav stage sending discrete actions on
     a timer, the world waiting for each; the episode must end at its target within the action budget."""
