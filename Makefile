@@ -62,7 +62,7 @@ run: build assets data
 
 test: build assets
 	$(PY) -m ruff check .
-	$(PY) -m pytest -m "not long"
+	$(PY) -m pytest -m "not long" --durations=20
 
 # the end-to-end runs of over a minute each (Ray, the sequential baseline, the oracle in sync): not in `make test`
 test-long: build assets data

@@ -91,7 +91,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     progress = None if args.quiet or not sys.stdout.isatty() else ProgressLine(run_dir, sys.stdout)
     try:
         if lockstep:
-            summary = LockstepRun(graph, args.graph, run_dir, progress, args.latency_from, args.duration).run()
+            summary = LockstepRun(graph, args.graph, run_dir, progress, args.latency_from, args.duration,
+                                  in_process=args.in_process).run()
         else:
             summary = Supervisor(graph, args.graph, run_dir, progress).run(args.duration)
     finally:
@@ -116,8 +117,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     profile = read_json(run_dir / "profile.json")
     print(format_table(profile))
     write_plots(run_dir, profile)
-    if summary.get("gave_up") and lockstep:  # one process runs every stage: a failed step ends the run
-        print(f"error: the run stopped early: {summary['stop_reason']} (the log above has its traceback)",
+    if summary.get("gave_up") and lockstep:  # a failed step ends a lockstep run
+        print(f"error: the run stopped early: {summary['stop_reason']} (the traceback: above, or in the stage's "
+              "log under logs/)",
               file=sys.stderr)
         return 1
     if summary.get("gave_up"):  # a stage the graph cannot run without failed for good: the run is partial
@@ -191,6 +193,8 @@ def build_parser() -> Parser:
     r.add_argument("--seed", type=int, help="short for --set seed=S: keys every random draw")
     r.add_argument("--latency-from", metavar="RUN_DIR", help="lockstep: each stage's latency drawn from the step "
                                                              "times that run measured (its trace.json)")
+    r.add_argument("--in-process", action="store_true", help="lockstep: every stage in this one process, one step "
+                   "at a time (the check of the multiprocess ordering; no process start-up)")
     r.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="override a field of the graph, e.g. stages.sim.params.limit=3 (repeatable)")
     r.add_argument("--episodes", help="short for --set stages.S.params.episodes=FILE on each stage S taking it")

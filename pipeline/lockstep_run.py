@@ -27,12 +27,15 @@ from pipeline.latency import Empirical, LatencyModel, LatencySpec
 from pipeline.lockstep import (
     ORIGIN_NS,
     EpisodeSource,
+    Lane,
+    Schedule,
     Segment,
     StageFailed,
     StageRecord,
     VirtualClock,
     empty_spans,
 )
+from pipeline.lockstep_procs import StageProcesses
 from pipeline.profile import chrome_trace, stage_profile
 from pipeline.progress import ProgressLine
 from pipeline.results import merge_records, merge_results
@@ -86,7 +89,7 @@ def merge_docs(docs: list[dict[str, Any]]) -> dict[str, Any]:
 
 class LockstepRun:
     def __init__(self, graph: Graph, graph_file: str, run_dir: Path, progress: ProgressLine | None = None,
-                 latency_from: str | None = None, duration_s: float | None = None):
+                 latency_from: str | None = None, duration_s: float | None = None, in_process: bool = False):
         self.graph, self.impls = resolve_graph(graph, graph_file)
         self.graph_file = graph_file
         self.run_dir = run_dir
@@ -102,22 +105,11 @@ class LockstepRun:
         self.stop_reason: str | None = None
         self.gave_up: str | None = None  # the stage whose step raised
         self.episodes: list[dict[str, Any]] = []  # per episode: its key, virtual and wall seconds
-        self.src_name: str | None = None
-        self.src: Stage | None = None
+        self.stages: InProcess | StageProcesses = (InProcess(self) if in_process else StageProcesses(self))
         self.offset_ns = ORIGIN_NS  # where the next episode starts on the run's timeline
         self.virtual_ns = 0
         self.loop_wall_s = 0.0
         self._progress_at = 0.0
-
-    def _source(self) -> tuple[str | None, Stage | None]:
-        """The stage that owns the episodes, set up once (None: the graph has none: one segment)."""
-        for name, r in self.impls.items():
-            if issubclass(r.cls, EpisodeSource):
-                ctx = make_context(self.graph, name, r, self.run_id, self.run_dir)
-                ctx.clock_ns = VirtualClock()
-                ctx.latency = self.models[name]
-                return name, set_up(r, ctx)
-        return None, None
 
     def run(self) -> dict[str, Any]:
         sweep_stale()
@@ -125,19 +117,19 @@ class LockstepRun:
         write_json(self.run_dir / "run.json", {"run": self.run_id, "supervisor_pid": os.getpid(),
                                                "graph": self.graph_file, "clock": "lockstep", "started": time.time()})
         wall0 = time.monotonic()
-        self.src_name, self.src = self._source()
-        setup_s = time.monotonic() - wall0
-        count = self.src.episode_count() if isinstance(self.src, EpisodeSource) else 1
+        setup_s = 0.0
         old = signal.signal(signal.SIGTERM, _interrupt)
         try:
+            count = self.stages.open()
+            setup_s = time.monotonic() - wall0
             for i in range(count):
                 why, finished = self._episode(i)
                 if why == "duration":
                     self.stop_reason = "duration"
                     break
-                if finished and (self.src is None or i == count - 1):
+                if finished and (not self.stages.has_source or i == count - 1):
                     self.stop_reason = f"finished: {finished}"
-                elif why == "idle" and self.src is None:
+                elif why == "idle" and not self.stages.has_source:
                     self.stop_reason = "nothing left to happen"
             self.stop_reason = self.stop_reason or f"{len(self.episodes)} episodes done"
         except KeyboardInterrupt:
@@ -147,20 +139,16 @@ class LockstepRun:
             self.stop_reason, self.gave_up = str(exc), exc.stage
         finally:
             signal.signal(signal.SIGTERM, old)
-            if self.src is not None:
-                self.src.teardown()
+            self.stages.close()
         return self._write(time.monotonic() - wall0, setup_s)
 
     def _episode(self, i: int) -> tuple[str, str | None]:
         """Run the i-th episode (or the one segment of a graph without episodes) to its end."""
-        src = self.src
-        kept = {self.src_name: src} if self.src_name is not None and src is not None else {}
         s0 = time.monotonic()
-        seg = Segment(self.graph, self.impls, f"{self.run_id}-e{i}", self.run_dir, kept, self.models)
-        setup = time.monotonic() - s0
         try:
-            key = src.start_episode(i) if isinstance(src, EpisodeSource) else 0
-            sched = seg.schedule(self.records, self.offset_ns, key)
+            lanes, clock, key = self.stages.segment(i)
+            setup = time.monotonic() - s0
+            sched = Schedule(lanes, clock, self.records, self.offset_ns, key)
             until = None if self.duration_ns is None else ORIGIN_NS + self.duration_ns - self.virtual_ns
             t0 = time.monotonic()
 
@@ -168,8 +156,7 @@ class LockstepRun:
                 if self.progress is not None and time.monotonic() - self._progress_at > PROGRESS_EVERY_S:
                     self._progress_at = time.monotonic()
                     self.progress.poll(self._progress_at)
-                ended = isinstance(src, EpisodeSource) and not src.episode_running()
-                return ended or any(ln.runner.stage.ctx.finished for ln in seg.lanes)
+                return any(ln.running is False or ln.finished for ln in lanes)
 
             why = sched.run(done, until)
             sched.drain()
@@ -180,15 +167,14 @@ class LockstepRun:
             self.episodes.append({"episode": key, "virtual_s": round(span / 1e9, 6), "wall_s": round(wall, 3),
                                   "setup_wall_s": round(setup, 3)})
             self.offset_ns += span + 10**6  # the next episode starts 1 ms later on the run's timeline
-            for ln in seg.lanes:
-                self.drops[ln.name] += ln.runner.reader_drops()
-            finished = next((ln.runner.stage.ctx.finished for ln in seg.lanes if ln.runner.stage.ctx.finished), None)
+            finished = next((ln.finished for ln in lanes if ln.finished), None)
         finally:
-            fresh = dict(seg.fresh)
-            seg.close()  # the fresh stages' teardown writes their last results
-        for name, stage in fresh.items():
-            if stage.ctx.results is not None:
-                self.docs[name].append(stage.ctx.results)
+            docs, drops = self.stages.end_segment()  # the fresh stages' teardown writes their last results
+        for name, n in drops.items():
+            self.drops[name] += n
+        for name, doc in docs.items():
+            if doc is not None:
+                self.docs[name].append(doc)
         return why, finished
 
     def _write(self, wall_s: float, setup_s: float) -> dict[str, Any]:
@@ -233,6 +219,54 @@ class LockstepRun:
                    "stages": {n: {"impl": d.impl, "restarts": 0, "ended": None} for n, d in self.graph.stages.items()}}
         write_json(self.run_dir / "summary.json", summary)
         return summary
+
+
+class InProcess:
+    """Every stage in this process (`--in-process`): the steps run one at a time."""
+
+    def __init__(self, run: LockstepRun):
+        self.run = run
+        self.src_name: str | None = None
+        self.src: Stage | None = None
+        self.segment_: Segment | None = None
+
+    @property
+    def has_source(self) -> bool:
+        return self.src is not None
+
+    def open(self) -> int:
+        """Set up the stage that owns the episodes (if any); the number of segments to run."""
+        run = self.run
+        for name, r in run.impls.items():
+            if issubclass(r.cls, EpisodeSource):
+                ctx = make_context(run.graph, name, r, run.run_id, run.run_dir)
+                ctx.clock_ns, ctx.latency = VirtualClock(), run.models[name]
+                self.src_name, self.src = name, set_up(r, ctx)
+                break
+        return self.src.episode_count() if isinstance(self.src, EpisodeSource) else 1
+
+    def segment(self, i: int) -> tuple[list[Lane], VirtualClock, int | str]:
+        run = self.run
+        kept = {self.src_name: self.src} if self.src_name is not None and self.src is not None else {}
+        self.segment_ = seg = Segment(run.graph, run.impls, f"{run.run_id}-e{i}", run.run_dir, kept, run.models,
+                                      run.records)
+        key = self.src.start_episode(i) if isinstance(self.src, EpisodeSource) else 0
+        return seg.lanes, seg.clock, key
+
+    def end_segment(self) -> tuple[dict[str, dict[str, Any] | None], dict[str, int]]:
+        """Each fresh stage's results (its teardown writes them) and each stage's reader drops."""
+        seg, self.segment_ = self.segment_, None
+        if seg is None:
+            return {}, {}
+        drops, fresh = seg.drops(), dict(seg.fresh)
+        seg.close()
+        return {n: st.ctx.results for n, st in fresh.items()}, drops
+
+    def close(self) -> None:
+        if self.segment_ is not None:
+            self.end_segment()
+        if self.src is not None:
+            self.src.teardown()
 
 
 def check_lockstep(impls: dict[str, Resolved], file: str) -> None:

@@ -50,6 +50,10 @@ def main(spec_path: str) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    if spec["role"] == "lockstep":  # driven by the lockstep coordinator, step by step
+        from pipeline.lockstep_host import host_lockstep
+
+        return host_lockstep(spec)
     from pipeline.stage_host import host_stage  # heavy imports only after the thread limits are set
 
     return host_stage(spec, lambda: stop["signal"])

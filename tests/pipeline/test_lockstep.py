@@ -17,10 +17,11 @@ from tests.pipeline.graphs import toy_chain
 MS = 1_000_000
 
 
-def lockstep(tmp_path: Path, doc: dict[str, Any], seconds: float, name: str = "run") -> Path:
+def lockstep(tmp_path: Path, doc: dict[str, Any], seconds: float, name: str = "run", in_process: bool = True) -> Path:
     run_dir = tmp_path / name
     run_dir.mkdir()
-    LockstepRun(parse_graph({**doc, "clock": "lockstep"}, "<test>"), "<test>", run_dir, duration_s=seconds).run()
+    LockstepRun(parse_graph({**doc, "clock": "lockstep"}, "<test>"), "<test>", run_dir, duration_s=seconds,
+                in_process=in_process).run()
     return run_dir
 
 
@@ -120,3 +121,22 @@ def test_a_failing_step_ends_the_run_with_its_figures_written_and_nothing_left(t
     assert summary["gave_up"] == "relay" and summary["mode"] == "lockstep"
     assert json.loads((tmp_path / "run" / "profile.json").read_text())["stages"]["relay"]["steps"] == 5
 
+
+
+def test_stage_processes_under_the_coordinator_give_the_single_process_result(tmp_path: Path) -> None:
+    """The check of deliverable 1: the multiprocess ordering is the schedule's, not the OS's. A measured
+    stage (its wall time is its latency) is left out: wall times differ between any two runs."""
+    doc = chain(relay_ms=0, detector_ms=30)
+    doc["stages"]["relay"]["latency"] = {"lognormal": {"median_ms": 20, "sigma": 0.8}}
+    one = lockstep(tmp_path, doc, 1.0, "one", in_process=True)
+    many = lockstep(tmp_path, doc, 1.0, "many", in_process=False)
+    a, b = (json.loads((r / "lockstep.json").read_text()) for r in (one, many))
+    assert a["digests"] == b["digests"] and a["digests"]["detector"]["messages"] > 3
+    assert a["virtual_s"] == b["virtual_s"]
+    for stage in ("camera", "relay", "detector"):
+        strip = [{k: e[k] for k in ("ts", "dur")} | {k: v for k, v in e["args"].items() if k != "wall_ms"}
+                 for e in spans(one, stage)]
+        assert strip == [{k: e[k] for k in ("ts", "dur")} | {k: v for k, v in e["args"].items() if k != "wall_ms"}
+                         for e in spans(many, stage)], stage
+    logs = sorted(p.name for p in (many / "logs").iterdir())
+    assert logs == ["camera.lockstep.log", "detector.lockstep.log", "relay.lockstep.log"]

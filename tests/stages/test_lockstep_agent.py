@@ -1,5 +1,6 @@
 """The agent in lockstep (profiles/rtnav-oracle.yaml, the stand-ins): a run is a function of its seed,
-and an episode run alone is the same episode as inside the list.
+whether its stages run in one process or one process each under the coordinator, and an episode run
+alone is the same episode as inside the list.
 
 Short episodes (a 3 s budget) at 160x120 with flat shading keep this cheap; what is compared is
 everything the run writes per episode and the digest of everything each stage published. The two
@@ -28,12 +29,12 @@ def episode_file(tmp_path_factory: pytest.TempPathFactory) -> str:
     return str(write_split(out, "val_mini", generate(seed=9, scenes=1, per_scene=2), list(TARGETS)))
 
 
-def run(tmp_path: Path, name: str, episodes: str, *sets: str) -> Path:
+def run(tmp_path: Path, name: str, episodes: str, *sets: str, in_process: bool = True) -> Path:
     graph = load_checked("profiles/rtnav-oracle.yaml", "lockstep",
                          [*SETS, f"stages.sim.params.episodes={episodes}", *sets])
     out = tmp_path / name
     out.mkdir()
-    LockstepRun(graph, "profiles/rtnav-oracle.yaml", out).run()
+    LockstepRun(graph, "profiles/rtnav-oracle.yaml", out, in_process=in_process).run()
     return out
 
 
@@ -44,7 +45,7 @@ def rows(run_dir: Path, name: str) -> list[dict]:
 def test_lockstep_runs_repeat_byte_for_byte_and_an_episode_alone_is_the_same_episode(tmp_path: Path,
                                                                                       episode_file: str) -> None:
     a = run(tmp_path, "a", episode_file, "stages.sim.params.limit=2")
-    b = run(tmp_path, "b", episode_file, "stages.sim.params.limit=2")
+    b = run(tmp_path, "b", episode_file, "stages.sim.params.limit=2", in_process=False)  # a process per stage
     for name in ("episodes.jsonl", "decisions.jsonl", "objects.jsonl"):
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
     digests = json.loads((a / "lockstep.json").read_text())["digests"]
