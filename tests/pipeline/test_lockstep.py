@@ -102,25 +102,31 @@ def test_results_of_fresh_instances_per_episode_merge_counts_and_drop_what_canno
     assert out["warnings"] == ["w"]
 
 
-def test_a_failing_step_ends_the_run_with_its_figures_written_and_nothing_left(tmp_path: Path) -> None:
+@pytest.mark.parametrize("how", ["raise", "exit"])
+def test_a_failing_step_ends_the_run_with_its_figures_written_and_nothing_left(tmp_path: Path, how: str) -> None:
+    """A step that raises, or a stage process that dies (its exit is seen by the coordinator): the run
+    stops with one line naming the stage, writes what it measured, leaves no process (the segments:
+    the suite's fixture)."""
     import subprocess
     import sys
 
     from tests.pipeline.graphs import write_graph
+    from tests.pipeline.harness import processes_mentioning
 
     doc = chain(relay_ms=5, detector_ms=10)
     doc["stages"]["relay"]["impl"] = "stages.toy.faults:FailAfter"
-    doc["stages"]["relay"]["params"] = {"steps": 5}
+    doc["stages"]["relay"]["params"] = {"steps": 5, "how": how}
     path = write_graph(tmp_path, {**doc, "clock": "lockstep"})
     done = subprocess.run([sys.executable, "-m", "pipeline", "run", path, "--duration", "2", "--out",
                            str(tmp_path / "run")], capture_output=True, text=True, timeout=120)
     assert done.returncode == 1, done.stdout + done.stderr
-    assert "error: the run stopped early: stage relay: RuntimeError: FailAfter: failing on purpose at step 6" \
-        in done.stderr
+    why = ("RuntimeError: FailAfter: failing on purpose at step 6" if how == "raise"
+           else "its process exited (code 3); its log: ")
+    assert f"error: the run stopped early: stage relay: {why}" in done.stderr, done.stderr
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["gave_up"] == "relay" and summary["mode"] == "lockstep"
     assert json.loads((tmp_path / "run" / "profile.json").read_text())["stages"]["relay"]["steps"] == 5
-
+    assert processes_mentioning(str(tmp_path / "run")) == []
 
 
 def test_stage_processes_under_the_coordinator_give_the_single_process_result(tmp_path: Path) -> None:
