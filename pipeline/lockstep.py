@@ -413,9 +413,6 @@ class Segment:
     def drops(self) -> dict[str, int]:
         return {n: w.runner.reader_drops() for n, w in self.workers.items()}
 
-    def schedule(self, records: dict[str, StageRecord], offset_ns: int, episode: int | str) -> Schedule:
-        return Schedule(self.lanes, self.clock, records, offset_ns, episode)
-
     def close(self) -> None:
         for stage in self.fresh.values():
             stage.teardown()
