@@ -21,6 +21,7 @@ from pipeline.profile import format_table
 from pipeline.progress import ProgressLine
 from pipeline.results import format_results
 from pipeline.runfolder import new_run_dir, read_json, resolve_run
+from stages.record.cli import add_replay_command, add_run_flags, extend_graph
 
 
 class Parser(argparse.ArgumentParser):
@@ -78,7 +79,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.episodes is not None and not Path(args.episodes).exists():
         raise UserError(f"--episodes {args.episodes}: no such file")
     sets = [*args.set, *([f"seed={args.seed}"] if args.seed is not None else [])]
-    graph = load_checked(args.graph, args.clock, sets, args)
+    graph = extend_graph(load_checked(args.graph, args.clock, sets, args), args)  # replay, --view, --record
     lockstep = graph.clock == "lockstep"
     if args.latency_from is not None and not lockstep:
         raise UserError("--latency-from: only a lockstep run replays latencies (add --clock lockstep)")
@@ -197,6 +198,7 @@ def build_parser() -> Parser:
     r.add_argument("--limit", type=int, help="short for --set stages.S.params.limit=N on each stage S taking it")
     r.add_argument("--quiet", action="store_true", help="no progress line (there is none either when stdout is not "
                                                         "a terminal)")
+    add_run_flags(r)  # --record, --view
     r.set_defaults(fn=cmd_run)
     c = sub.add_parser("check", help="validate a graph file and its implementations")
     c.add_argument("graph")
@@ -218,6 +220,7 @@ def build_parser() -> Parser:
     f.add_argument("run", nargs="?")
     f.set_defaults(fn=cmd_profile)
     add_commands(sub)  # eval, report
+    add_replay_command(sub, cmd_run)
     return p
 
 
