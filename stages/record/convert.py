@@ -88,12 +88,12 @@ def yaw_quaternion(yaw: float) -> Quaternion:
     return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
 
 
-def matrix_quaternion(m: np.ndarray) -> Quaternion:
-    """The unit quaternion of a 3x3 rotation matrix (Shepperd's method)."""
+def matrix_quaternion(m: np.ndarray) -> tuple[float, float, float, float]:
+    """The unit quaternion (x, y, z, w) of a 3x3 rotation matrix (Shepperd's method)."""
     t = float(np.trace(m))
     if t > 0:
         s = math.sqrt(t + 1.0) * 2
-        return Quaternion(w=0.25 * s, x=(m[2, 1] - m[1, 2]) / s, y=(m[0, 2] - m[2, 0]) / s, z=(m[1, 0] - m[0, 1]) / s)
+        return (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s
     i = int(np.argmax(np.diag(m)))
     j, k = (i + 1) % 3, (i + 2) % 3
     s = math.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k]) * 2
@@ -101,7 +101,7 @@ def matrix_quaternion(m: np.ndarray) -> Quaternion:
     q[i] = 0.25 * s
     q[j] = (m[j, i] + m[i, j]) / s
     q[k] = (m[k, i] + m[i, k]) / s
-    return Quaternion(x=q[0], y=q[1], z=q[2], w=(m[k, j] - m[j, k]) / s)
+    return q[0], q[1], q[2], (m[k, j] - m[j, k]) / s
 
 
 def camera_rotation(pitch: float) -> np.ndarray:
@@ -161,7 +161,7 @@ def pose_messages(channel: str, pose: np.ndarray, ts: Timestamp, camera_height: 
         out.append((f"/{channel}/camera_tf", FrameTransform(
             timestamp=ts, parent_frame_id=BASE, child_frame_id=CAMERA,
             translation=Vector3(x=0.0, y=0.0, z=float(camera_height)),
-            rotation=matrix_quaternion(camera_rotation(pitch)))))
+            rotation=Quaternion(**dict(zip("xyzw", matrix_quaternion(camera_rotation(pitch)), strict=True))))))
     return out
 
 

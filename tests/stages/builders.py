@@ -4,9 +4,13 @@ never from each other."""
 
 from __future__ import annotations
 
+import copy
+from typing import ClassVar
+
 import numpy as np
 
-from pipeline.stage import Received, received
+from pipeline.ports import Port
+from pipeline.stage import Inputs, Out, Outputs, Received, Stage, StageContext, received
 from stages.common import messages as m
 
 CAMERA = m.CameraMeta(hfov_deg=79.0, height=0.88, min_depth=0.5, max_depth=5.0, floor_y=0.0)
@@ -36,3 +40,62 @@ def path(pts: list[tuple[float, float]], gid: int = 1, status: str = "ok", map_s
     arr[:len(pts)] = np.reshape(pts, (-1, 2))
     return received({"points": arr}, m.PathMeta(index=0, episode="e", goal_id=gid, status=status, n=len(pts),
                                                 map_step=map_step, bumps=bumps, replans=1))
+
+
+
+RECORDED = ["frames", "events", "goal", "path"]
+
+
+class GoalSource(Stage):
+    """A planner stand-in for the recording tests: a point goal and a 3-point path each step (typed
+    metas, so the recorder writes Foxglove topics for them)."""
+
+    writes = {"goal": m.GOAL, "path": m.PATH}
+
+    def setup(self, ctx: StageContext) -> None:
+        self.count = 0
+        self.rng = np.random.default_rng(0)
+
+    def step(self, inputs: Inputs) -> Outputs:
+        self.count += 1
+        k = self.count
+        goal = m.GoalMeta(index=0, episode="e", id=k, kind="point", x=0.1 * k, z=-0.2 * k)
+        path = m.PathMeta(index=0, episode="e", goal_id=k, status="ok", n=3)
+        return {"goal": Out({}, goal, sim_time=k / 10, frame_id=k),
+                "path": Out({"points": self.rng.normal(size=(8, 2))}, path, sim_time=k / 10, frame_id=k)}
+
+
+class Collect(Stage):
+    """Keeps every new message of its ports, class-wide by run id (a test reads them after the run)."""
+
+    reads = {ch: Port(any_arrays=True, kind=None) for ch in RECORDED}
+    got: ClassVar[dict[str, dict[str, list[Received]]]] = {}
+
+    def setup(self, ctx: StageContext) -> None:
+        from stages.record.sink import NewMessages
+
+        self.new = NewMessages()
+        self.mine = Collect.got.setdefault(ctx.run, {ch: [] for ch in RECORDED})
+
+    def step(self, inputs: Inputs) -> Outputs | None:
+        for port, msg in self.new(inputs):
+            self.mine[port].append(copy.deepcopy(msg))
+        return None
+
+
+def record_graph_doc() -> dict:
+    """A graph for the recording tests: a frame source (slot), a burst (ring), a goal and a path (typed metas)
+    and a consumer of all four."""
+    return {"channels": {"frames": {"kind": "slot", "meta_max": 256,
+                                    "arrays": {"rgb": {"dtype": "uint8", "shape": [6, 8, 3]}}},
+                         "events": {"kind": "ring", "depth": 16},
+                         "goal": {"kind": "slot"},
+                         "path": {"kind": "slot", "arrays": {"points": {"dtype": "float64", "shape": [8, 2]}}}},
+            "stages": {"camera": {"impl": "stages.toy:FrameSource", "rate_hz": 30, "budget_ms": 10,
+                                  "writes": ["frames"]},
+                       "burst": {"impl": "stages.toy:Burst", "rate_hz": 30, "budget_ms": 10,
+                                 "writes": {"out": "events"}, "params": {"size": 2}},
+                       "planner": {"impl": "tests.stages.builders:GoalSource", "rate_hz": 30, "budget_ms": 10,
+                                   "writes": ["goal", "path"]},
+                       "collect": {"impl": "tests.stages.builders:Collect", "rate_hz": 30, "budget_ms": 10,
+                                   "reads": RECORDED}}}
