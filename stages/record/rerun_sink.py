@@ -1,0 +1,83 @@
+"""The live view saved as a Rerun recording (`--view FILE.rrd`): the same channels as the Foxglove view,
+logged with Rerun's types (the image with its boxes, the map with the frontiers, goal, path and pose
+drawn on it, the depth), on a `sim` timeline (seconds of sim time) beside Rerun's own log time.
+Rerun is an optional extra (`pip install .[view]`): imported only here."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import rerun as rr
+
+from stages.record.convert import _field, occupancy
+
+TARGET, OTHER = (255, 50, 50), (50, 230, 80)
+
+
+class RerunFile:
+    """A Rerun recording stream saving to `path`; `log(kind, channel, arrays, meta, sim_time)` per message."""
+
+    def __init__(self, path: str, application: str = "rtnav"):
+        self.rec = rr.RecordingStream(application)
+        self.rec.save(path)
+        self.map: dict[str, Any] = {}  # the newest map's geometry: (origin_xz, px_per_m, size)
+
+    def _px(self, pts: np.ndarray) -> np.ndarray | None:
+        """World (x, z) points as pixels of the newest map image (as `occupancy` lays it out)."""
+        if not self.map:
+            return None
+        (ox, oz), ppm, size = self.map["origin_xz"], self.map["px_per_m"], self.map["size"]
+        c = (np.asarray(pts)[:, 0] - ox) * ppm + size // 2
+        r = (np.asarray(pts)[:, 1] - oz) * ppm + size // 2
+        return np.stack([size - 1 - r, size - 1 - c], axis=1)  # world frame x = -z (columns), y = -x (rows)
+
+    def log(self, kind: str, channel: str, arrays: Mapping[str, np.ndarray], meta: Any, sim_time: float) -> None:
+        rec = self.rec
+        rec.set_time("sim", duration=float(sim_time))
+        if kind in ("obs", "frames") and "rgb" in arrays:
+            rec.log("camera/rgb", rr.Image(arrays["rgb"]))  # one camera: the boxes are drawn on it
+            if "depth" in arrays:
+                rec.log("camera/depth", rr.DepthImage(arrays["depth"], meter=1.0))
+        elif kind == "detections":
+            n = int(_field(meta, "n", 0) or 0)
+            labels = list(_field(meta, "labels", []) or [])[:n]
+            targets = set(_field(meta, "target_labels", []) or [])
+            boxes = arrays.get("boxes", np.zeros((0, 4)))[:n]
+            rec.log(f"camera/rgb/{channel}", rr.Boxes2D(array=boxes, array_format=rr.Box2DFormat.XYXY, labels=labels,
+                                                        colors=[TARGET if lab in targets else OTHER
+                                                                for lab in labels]))
+        elif kind == "map" and "obstacles" in arrays:
+            occ = occupancy(arrays["obstacles"], arrays.get("explored", np.zeros_like(arrays["obstacles"])))
+            image = np.select([occ == 100, occ == 0], [0, 230], 128).astype(np.uint8)
+            self.map = {"origin_xz": tuple(_field(meta, "origin_xz", (0.0, 0.0))),
+                        "px_per_m": float(_field(meta, "px_per_m", 1.0)), "size": occ.shape[0]}
+            rec.log("map/occupancy", rr.Image(image))
+        elif kind in ("frontiers", "path", "goal", "state"):
+            if kind == "frontiers":
+                pts = arrays.get("waypoints", np.zeros((0, 2)))[: int(_field(meta, "n", 0) or 0)]
+            elif kind == "path":
+                pts = arrays.get("points", np.zeros((0, 2)))[: int(_field(meta, "n", 0) or 0)]
+            elif kind == "goal":
+                pts = np.array([[_field(meta, "x", 0.0), _field(meta, "z", 0.0)]]) \
+                    if _field(meta, "kind") == "point" else np.zeros((0, 2))
+            else:
+                pts = np.asarray(arrays["pose"])[None, :2] if "pose" in arrays else np.zeros((0, 2))
+            px = self._px(pts)
+            if px is None:
+                return
+            if kind == "path":
+                rec.log(f"map/occupancy/{channel}", rr.LineStrips2D([px[:, ::-1]], colors=[(255, 160, 0)]))
+            else:
+                color = {"frontiers": (30, 150, 255), "goal": (255, 0, 255), "state": (255, 255, 0)}[kind]
+                rec.log(f"map/occupancy/{channel}", rr.Points2D(px[:, ::-1], colors=[color], radii=3.0))
+
+    def log_timing(self, stages: Mapping[str, Any]) -> None:
+        for name, s in stages.items():
+            if s.get("achieved_hz") is not None:
+                self.rec.log(f"timing/{name}/achieved_hz", rr.Scalars(float(s["achieved_hz"])))
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
