@@ -68,10 +68,10 @@ class RerunFile:
             if px is None:
                 return
             if kind == "path":
-                rec.log(f"map/occupancy/{channel}", rr.LineStrips2D([px[:, ::-1]], colors=[(255, 160, 0)]))
+                rec.log(f"map/occupancy/{channel}", rr.LineStrips2D([px], colors=[(255, 160, 0)]))
             else:
                 color = {"frontiers": (30, 150, 255), "goal": (255, 0, 255), "state": (255, 255, 0)}[kind]
-                rec.log(f"map/occupancy/{channel}", rr.Points2D(px[:, ::-1], colors=[color], radii=3.0))
+                rec.log(f"map/occupancy/{channel}", rr.Points2D(px, colors=[color], radii=3.0))
 
     def log_timing(self, stages: Mapping[str, Any]) -> None:
         for name, s in stages.items():
