@@ -37,6 +37,7 @@ def extend_graph(graph: Graph, args: argparse.Namespace) -> Graph:
     from stages.record import transform
 
     if getattr(args, "recording", None):
+        graph = transform.without_stages(graph, args.without, args.graph)
         graph = transform.with_replay(graph, args.recording, args.graph, parse_speed(args.speed), args.channels)
     if getattr(args, "view", None) is not None:
         from stages.record.view_transform import add_viewer
@@ -57,6 +58,8 @@ def add_replay_command(sub: Any, run: Callable[[argparse.Namespace], int]) -> No
                                                        "message per channel per step), or a factor (2: twice as fast)")
     r.add_argument("--channels", metavar="CH1,CH2", help="replay only these recorded channels (default: every "
                                                          "recorded channel the graph has)")
+    r.add_argument("--without", metavar="S1,S2", help="leave these stages out (a reader of a channel whose writer the "
+                                                      "replay removes)")
     r.add_argument("--out", help="run folder (default: a new folder under runs/)")
     r.add_argument("--duration", type=float, help="seconds to run (default: until the recording ends)")
     r.add_argument("--clock", choices=["real", "sync"], help="override the graph's clock")

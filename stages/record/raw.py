@@ -4,7 +4,8 @@ Each pipeline channel `C` is recorded on topic `/rtnav/raw/C` with the schema `r
 (encoding `rtnav.layout+json`: the channel's kind, arrays and meta_max, so a replay can create the
 channel again) and message encoding `rtnav.msgpack`: a msgpack array
 `[1, seq, write_ns, sim_time, frame_id, meta, [array bytes, in the layout's order]]`, where `meta`
-is the msgpack of the message's meta exactly as the transport packs it (None when it has none).
+is the msgpack of the message's meta exactly as the transport packs it (None when it has none), and
+a bool array's bytes are its bits (`np.packbits`: 8 times fewer bytes to compress; unpacked exactly).
 Nothing here knows what a channel carries: the typed Foxglove topics beside it are `convert`'s.
 """
 
@@ -87,9 +88,26 @@ def encode(seq: int, write_ns: int, sim_time: float, frame_id: int, meta: Any,
            arrays: Mapping[str, np.ndarray], layout: tuple[ArraySpec, ...]) -> bytes:
     """The raw message; `arrays` must hold every array of `layout` (as the channel delivered them)."""
     blob = None if meta is None else msgpack.packb(meta, use_bin_type=True)
-    data = [np.ascontiguousarray(arrays[a.name]).tobytes() for a in layout]
+    data = [_pack(np.asarray(arrays[a.name]), a) for a in layout]
     return msgpack.packb([VERSION, int(seq), int(write_ns), float(sim_time), int(frame_id), blob, data],
                          use_bin_type=True)
+
+
+def _pack(arr: np.ndarray, a: ArraySpec) -> bytes:
+    if np.dtype(a.dtype) == np.bool_:
+        return np.packbits(arr.reshape(-1)).tobytes()
+    return np.ascontiguousarray(arr).tobytes()
+
+
+def _unpack(chunk: bytes, a: ArraySpec) -> np.ndarray:
+    dt = np.dtype(a.dtype)
+    n = int(np.prod(a.shape, dtype=np.int64))
+    want = (n + 7) // 8 if dt == np.bool_ else dt.itemsize * n
+    if len(chunk) != want:
+        raise RawFormatError(f"array {a.name}: {len(chunk)} bytes, expected {want} for {a.shape} of {dt.name}")
+    if dt == np.bool_:
+        return np.unpackbits(np.frombuffer(chunk, np.uint8), count=n).view(np.bool_).reshape(a.shape)
+    return np.frombuffer(chunk, dt).reshape(a.shape)
 
 
 def decode(data: bytes, layout: tuple[ArraySpec, ...]) -> RawMessage:
@@ -100,11 +118,6 @@ def decode(data: bytes, layout: tuple[ArraySpec, ...]) -> RawMessage:
     if version != VERSION or len(chunks) != len(layout):
         raise RawFormatError(f"a raw message of version {version} with {len(chunks)} arrays, expected version "
                              f"{VERSION} with {len(layout)}")
-    arrays = {}
-    for a, chunk in zip(layout, chunks, strict=True):
-        dt = np.dtype(a.dtype)
-        if len(chunk) != dt.itemsize * int(np.prod(a.shape, dtype=np.int64)):
-            raise RawFormatError(f"array {a.name}: {len(chunk)} bytes, expected {a.shape} of {dt.name}")
-        arrays[a.name] = np.frombuffer(chunk, dt).reshape(a.shape)
+    arrays = {a.name: _unpack(chunk, a) for a, chunk in zip(layout, chunks, strict=True)}
     meta = None if blob is None else msgpack.unpackb(blob, raw=False)
     return RawMessage(seq, write_ns, sim_time, frame_id, meta, arrays)

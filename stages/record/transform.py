@@ -76,11 +76,23 @@ def add_recorder(graph: Graph, value: str, file: str, path: str = "run.mcap") ->
     return resolve_graph(graph.model_copy(update={"stages": {**graph.stages, name: stage}}), file)[0]
 
 
+def without_stages(graph: Graph, value: str | None, file: str) -> Graph:
+    """`--without S1,S2`: the graph without those stages (and without the channels only they wrote)."""
+    if not value:
+        return graph
+    names = [n.strip() for n in value.split(",") if n.strip()]
+    for n in names:
+        if n not in graph.stages:
+            raise UserError(f"--without: no stage {n!r} in {file} (its stages: {', '.join(graph.stages)})")
+    stages = {n: d for n, d in graph.stages.items() if n not in names}
+    return graph.model_copy(update={"stages": stages})
+
+
 def with_replay(graph: Graph, recording: str, file: str, speed: Any = "recorded",
                 only: str | None = None) -> Graph:
     """`replay RUN/run.mcap GRAPH`: the writers of the recorded channels (or of `only`) replaced by a
     replay stage publishing the recording. A replaced writer's other channels go with it; one that a
-    remaining stage reads is an error (record it too, or leave that reader out)."""
+    remaining stage reads is an error (record it too, or leave that reader out: `--without`)."""
     rec = Recording(recording)
     try:
         layouts = dict(rec.layouts)
@@ -104,8 +116,7 @@ def with_replay(graph: Graph, recording: str, file: str, speed: Any = "recorded"
         if reader is not None:
             writer = graph.writer_of(ch)
             raise UserError(f"replay: stage {writer!r} writes {ch!r}, which {recording} does not replay, and stage "
-                            f"{reader!r} reads it (record {ch!r} too, or leave {reader!r} out: --set "
-                            f"stages.{reader}=null)")
+                            f"{reader!r} reads it (record {ch!r} too, or leave {reader!r} out: --without {reader})")
     channels = {n: c for n, c in graph.channels.items() if n not in dropped}
     for ch in replayed:  # the channel as recorded: the consumers' port checks compare against it
         lay, decl = layouts[ch], channels[ch]

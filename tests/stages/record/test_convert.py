@@ -106,12 +106,15 @@ def test_goal_path_frontiers_and_state() -> None:
 
 
 def test_raw_messages_round_trip_exactly() -> None:
-    layout = (ArraySpec("rgb", "uint8", (2, 3, 3)), ArraySpec("pose", "float64", (4,)))
-    arrays = {"rgb": np.arange(18, dtype=np.uint8).reshape(2, 3, 3), "pose": np.array([1.0, -2.0, 0.5, 0.0])}
+    layout = (ArraySpec("rgb", "uint8", (2, 3, 3)), ArraySpec("pose", "float64", (4,)),
+              ArraySpec("mask", "bool", (3, 5)))  # 15 bits: packed into 2 bytes
+    arrays = {"rgb": np.arange(18, dtype=np.uint8).reshape(2, 3, 3), "pose": np.array([1.0, -2.0, 0.5, 0.0]),
+              "mask": np.random.default_rng(0).random((3, 5)) > 0.5}
     meta = {"index": 3, "labels": ["a", "b"], "x": 0.1, "nested": {"k": [1, 2]}}
     back = raw.decode(raw.encode(7, 123456789, 1.5, 42, meta, arrays, layout), layout)
     assert (back.seq, back.write_ns, back.sim_time, back.frame_id, back.meta) == (7, 123456789, 1.5, 42, meta)
-    assert all(back.arrays[k].tobytes() == v.tobytes() and back.arrays[k].shape == v.shape for k, v in arrays.items())
+    assert all(back.arrays[k].tobytes() == v.tobytes() and back.arrays[k].shape == v.shape
+               and back.arrays[k].dtype == v.dtype for k, v in arrays.items())
     assert raw.decode(raw.encode(1, 2, 0.0, 0, None, {}, ()), ()).meta is None
     with pytest.raises(raw.RawFormatError):
         raw.decode(b"\x93garbage", layout)

@@ -21,7 +21,7 @@ from shm import ArraySpec, MessageSpec
 from stages.record import raw
 from stages.record.recorder import Recorder
 from stages.record.replay import Replay
-from stages.record.transform import add_recorder, with_replay
+from stages.record.transform import add_recorder, with_replay, without_stages
 from tests.pipeline.graphs import write_graph
 from tests.stages.builders import RECORDED, Collect, record_graph_doc
 
@@ -155,10 +155,14 @@ def test_user_mistakes_are_one_line(recording, tmp_path: Path, capsys: pytest.Ca
              (["replay", graph, graph], "graph.yaml: not a recording this runtime can read"),
              (["replay", str(recording[0]), graph, "--channels", "goal"],
               "replay: stage 'planner' writes 'path', which"),
+             (["replay", str(recording[0]), graph, "--without", "nobody"], "--without: no stage 'nobody' in"),
              (["replay", str(recording[0]), graph, "--speed", "-1"], "--speed -1: expected recorded, fast or")]
     for argv, want in cases:
         assert main(argv) == 2
         err = capsys.readouterr().err
         assert want in err and err.count("\n") == 1, err
+    only_goal = with_replay(without_stages(resolved(graph_doc()), "collect", "g.yaml"), str(recording[0]), "g.yaml",
+                            only="goal")  # the goal's writer goes; its path channel has no reader left
+    assert set(only_goal.stages) == {"camera", "burst", "replay"} and "path" not in only_goal.channels
     with pytest.raises(UserError, match="none of its channels"):
         with_replay(resolved(graph_doc()), str(_tiny_recording(tmp_path / "tiny")), "g.yaml")

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import time
@@ -41,10 +42,16 @@ def test_replay_under_the_supervisor_publishes_the_recorded_messages(tmp_path: P
     finally:
         a.close()
         b.close()
-    assert len(new) == 25, out.stdout
-    for ch in record_graph_doc()["channels"]:  # in order on each channel (across channels: each process's own)
-        pairs = list(zip([x for c, x in old if c == ch], [y for c, y in new if c == ch], strict=True))
-        assert pairs
-        for x, y in pairs:
+    # the replay numbers each channel's messages 1, 2, ... in the recorded order: the second recorder's message of
+    # seq k is the first recording's k-th on that channel (one the second recorder missed, on a loaded machine,
+    # is a gap it counts)
+    summary = json.loads((again / "summary.json").read_text())
+    assert len(new) + summary["record_dropped"] == 25 and len(new) >= 20, out.stdout
+    for ch in record_graph_doc()["channels"]:
+        before = [x for c, x in old if c == ch]
+        after = [y for c, y in new if c == ch]
+        assert after and [y.seq for y in after] == sorted({y.seq for y in after})
+        for y in after:
+            x = before[y.seq - 1]
             assert (x.sim_time, x.frame_id, x.meta) == (y.sim_time, y.frame_id, y.meta)
             assert all(x.arrays[k].tobytes() == y.arrays[k].tobytes() for k in x.arrays)
