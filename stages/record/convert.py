@@ -115,14 +115,14 @@ def _pose(x: float, y: float, yaw: float = 0.0, z: float = 0.0) -> Pose:
     return Pose(position=Vector3(x=x, y=y, z=z), orientation=yaw_quaternion(yaw))
 
 
-def _field(meta: Any, name: str, default: Any = None) -> Any:
+def field_of(meta: Any, name: str, default: Any = None) -> Any:
     if isinstance(meta, Mapping):
         return meta.get(name, default)
     return getattr(meta, name, default)
 
 
 def _camera(meta: Any) -> Any:
-    cam = _field(meta, "camera")
+    cam = field_of(meta, "camera")
     return cam if cam is not None else {}
 
 
@@ -172,18 +172,18 @@ def obs(channel: str, arrays: Mapping[str, np.ndarray], meta: Any, sim_time: flo
     rgb = arrays.get("rgb")
     if rgb is not None:
         out.append((f"/{channel}/rgb", rgb_image(rgb, ts)))
-        hfov = _field(cam, "hfov_deg")
+        hfov = field_of(cam, "hfov_deg")
         if hfov:
             out.append((f"/{channel}/calibration", calibration(rgb.shape[1], rgb.shape[0], float(hfov), ts)))
     if arrays.get("depth") is not None:
         out.append((f"/{channel}/depth", depth_image(arrays["depth"], ts)))
     if arrays.get("pose") is not None:
-        out += pose_messages(channel, arrays["pose"], ts, _field(cam, "height"))
+        out += pose_messages(channel, arrays["pose"], ts, field_of(cam, "height"))
     return out
 
 
 def frames(channel: str, arrays: Mapping[str, np.ndarray], meta: Any, sim_time: float) -> Converted:
-    ts = stamp(_field(meta, "stamp_s", sim_time) or sim_time)
+    ts = stamp(field_of(meta, "stamp_s", sim_time) or sim_time)
     return [(f"/{channel}/rgb", rgb_image(arrays["rgb"], ts))] if "rgb" in arrays else []
 
 
@@ -194,9 +194,9 @@ def state(channel: str, arrays: Mapping[str, np.ndarray], meta: Any, sim_time: f
 def detections(channel: str, arrays: Mapping[str, np.ndarray], meta: Any, sim_time: float) -> Converted:
     """A box (a closed polyline) and a label with its score per detection; the target's in red."""
     ts = stamp(sim_time)
-    n = int(_field(meta, "n", 0) or 0)
-    labels = list(_field(meta, "labels", []) or [])
-    targets = set(_field(meta, "target_labels", []) or [])
+    n = int(field_of(meta, "n", 0) or 0)
+    labels = list(field_of(meta, "labels", []) or [])
+    targets = set(field_of(meta, "target_labels", []) or [])
     boxes = arrays.get("boxes", np.zeros((0, 4), np.float32))
     scores = arrays.get("scores", np.zeros((0,), np.float32))
     points, texts = [], []
@@ -228,8 +228,8 @@ def grid(channel: str, arrays: Mapping[str, np.ndarray], meta: Any, sim_time: fl
         return []
     explored = arrays.get("explored", np.zeros_like(obstacles))
     size = obstacles.shape[0]
-    ppm = float(_field(meta, "px_per_m", 1.0))
-    ox, oz = (float(v) for v in (_field(meta, "origin_xz", (0.0, 0.0)) or (0.0, 0.0)))
+    ppm = float(field_of(meta, "px_per_m", 1.0))
+    ox, oz = (float(v) for v in (field_of(meta, "origin_xz", (0.0, 0.0)) or (0.0, 0.0)))
     edge = (size - size // 2) / ppm
     cell = 1.0 / ppm
     msg = Grid(timestamp=stamp(sim_time), frame_id=WORLD, pose=_pose(-(edge + oz), -(edge + ox)),
@@ -242,7 +242,7 @@ def grid(channel: str, arrays: Mapping[str, np.ndarray], meta: Any, sim_time: fl
 
 def frontiers(channel: str, arrays: Mapping[str, np.ndarray], meta: Any, sim_time: float) -> Converted:
     pts = arrays.get("waypoints", np.zeros((0, 2)))
-    n = min(int(_field(meta, "n", len(pts)) or 0), len(pts))
+    n = min(int(field_of(meta, "n", len(pts)) or 0), len(pts))
     spheres = [SpherePrimitive(pose=_pose(*world_xy(x, z), z=0.1), size=Vector3(x=0.25, y=0.25, z=0.25),
                                color=FRONTIER) for x, z in pts[:n]]
     entity = SceneEntity(timestamp=stamp(sim_time), frame_id=WORLD, id=channel, spheres=spheres)
@@ -250,15 +250,15 @@ def frontiers(channel: str, arrays: Mapping[str, np.ndarray], meta: Any, sim_tim
 
 
 def goal(channel: str, arrays: Mapping[str, np.ndarray], meta: Any, sim_time: float) -> Converted:
-    if _field(meta, "kind") != "point":
+    if field_of(meta, "kind") != "point":
         return []
-    x, y = world_xy(_field(meta, "x", 0.0), _field(meta, "z", 0.0))
+    x, y = world_xy(field_of(meta, "x", 0.0), field_of(meta, "z", 0.0))
     return [(f"/{channel}/pose", PoseInFrame(timestamp=stamp(sim_time), frame_id=WORLD, pose=_pose(x, y)))]
 
 
 def path(channel: str, arrays: Mapping[str, np.ndarray], meta: Any, sim_time: float) -> Converted:
     pts = arrays.get("points", np.zeros((0, 2)))
-    n = min(int(_field(meta, "n", len(pts)) or 0), len(pts))
+    n = min(int(field_of(meta, "n", len(pts)) or 0), len(pts))
     poses = []
     for i in range(n):
         a, b = (pts[i], pts[i + 1]) if i + 1 < n else (pts[i - 1], pts[i]) if n > 1 else (pts[i], pts[i])

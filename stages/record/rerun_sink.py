@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
-from stages.record.convert import _field, occupancy
+from stages.record.convert import field_of, occupancy
 
 TARGET, OTHER = (255, 50, 50), (50, 230, 80)
 
@@ -41,9 +41,9 @@ class RerunFile:
             if "depth" in arrays:
                 rec.log("camera/depth", rr.DepthImage(arrays["depth"], meter=1.0))
         elif kind == "detections":
-            n = int(_field(meta, "n", 0) or 0)
-            labels = list(_field(meta, "labels", []) or [])[:n]
-            targets = set(_field(meta, "target_labels", []) or [])
+            n = int(field_of(meta, "n", 0) or 0)
+            labels = list(field_of(meta, "labels", []) or [])[:n]
+            targets = set(field_of(meta, "target_labels", []) or [])
             boxes = arrays.get("boxes", np.zeros((0, 4)))[:n]
             rec.log(f"camera/rgb/{channel}", rr.Boxes2D(array=boxes, array_format=rr.Box2DFormat.XYXY, labels=labels,
                                                         colors=[TARGET if lab in targets else OTHER
@@ -51,17 +51,17 @@ class RerunFile:
         elif kind == "map" and "obstacles" in arrays:
             occ = occupancy(arrays["obstacles"], arrays.get("explored", np.zeros_like(arrays["obstacles"])))
             image = np.select([occ == 100, occ == 0], [0, 230], 128).astype(np.uint8)
-            self.map = {"origin_xz": tuple(_field(meta, "origin_xz", (0.0, 0.0))),
-                        "px_per_m": float(_field(meta, "px_per_m", 1.0)), "size": occ.shape[0]}
+            self.map = {"origin_xz": tuple(field_of(meta, "origin_xz", (0.0, 0.0))),
+                        "px_per_m": float(field_of(meta, "px_per_m", 1.0)), "size": occ.shape[0]}
             rec.log("map/occupancy", rr.Image(image))
         elif kind in ("frontiers", "path", "goal", "state"):
             if kind == "frontiers":
-                pts = arrays.get("waypoints", np.zeros((0, 2)))[: int(_field(meta, "n", 0) or 0)]
+                pts = arrays.get("waypoints", np.zeros((0, 2)))[: int(field_of(meta, "n", 0) or 0)]
             elif kind == "path":
-                pts = arrays.get("points", np.zeros((0, 2)))[: int(_field(meta, "n", 0) or 0)]
+                pts = arrays.get("points", np.zeros((0, 2)))[: int(field_of(meta, "n", 0) or 0)]
             elif kind == "goal":
-                pts = np.array([[_field(meta, "x", 0.0), _field(meta, "z", 0.0)]]) \
-                    if _field(meta, "kind") == "point" else np.zeros((0, 2))
+                pts = np.array([[field_of(meta, "x", 0.0), field_of(meta, "z", 0.0)]]) \
+                    if field_of(meta, "kind") == "point" else np.zeros((0, 2))
             else:
                 pts = np.asarray(arrays["pose"])[None, :2] if "pose" in arrays else np.zeros((0, 2))
             px = self._px(pts)
