@@ -1,7 +1,8 @@
 # The RTNav agent in the embedded simulator, one process per stage, sized for this 2-core machine:
 # the world steps at 30 Hz and renders 320x240 RGB-D at 10 Hz; CenterNet (1 thread) detects on the
 # newest frame when free; the mapper folds every frame and detection; the planner decides at 10 Hz
-# and asks the VLM (Gemma 3 270M in process, text only) without waiting for it; the path stage plans
+# and asks the VLM (Gemma 3 270M in process, which reads the words; the requests carry pictures for an
+# image-capable `openai` backend) without waiting for it; the path stage plans
 # by fast marching when needed (checked on every state), and nav follows its newest path on every state (30 Hz).
 #   python -m pipeline run profiles/rtnav.yaml --episodes data/objectnav/val_mini/val_mini.json.gz --limit 3
 # Variants without a copied file, e.g. the ceiling of the agent's own logic:
@@ -17,7 +18,9 @@ channels:
   goal: {kind: slot, meta_max: 512}
   nav_status: {kind: slot, meta_max: 2048}  # with the newest 50 bumps, for the path stage
   path: {kind: slot, meta_max: 512, arrays: {points: {dtype: float64, shape: [256, 2]}}}  # P = 256 points at most
-  vlm_requests: {kind: ring, depth: 32, meta_max: 4096}
+  # each request's picture (verify: the candidate's best view, its expanded box in red) rides in shared
+  # memory, at most 320x240 (IH x IW: a larger frame is scaled down to fit); 32 x 230 KB
+  vlm_requests: {kind: ring, depth: 32, meta_max: 4096, arrays: {image: {dtype: uint8, shape: [240, 320, 3]}}}
   vlm_answers: {kind: ring, depth: 32, meta_max: 2048}
   truth: {kind: slot, meta_max: 2048}  # privileged: only the `oracle` VLM stand-in reads it
   queries: {kind: slot, meta_max: 512}  # the planner's confirmed synonyms, to the detector
@@ -39,7 +42,7 @@ stages:
     restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
     latency: {lognormal: {median_ms: 136, sigma: 0.37, floor_ms: 90}}
   mapper:
-    params: {min_obstacle_height: 0.15}
+    params: {min_obstacle_height: 0.15, best_views: 4}  # the objects carry 4 candidates' best-view frames
     latency: {lognormal: {median_ms: 41, sigma: 0.64, floor_ms: 20}}
     restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
   planner:

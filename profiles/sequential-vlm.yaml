@@ -16,7 +16,7 @@ stages:
     params: {after_action: true}
   mapper:
     trigger: detections
-    reads: [detections]
+    reads: [detections, obs]  # obs: only its RGB, kept for the candidates' best views (the VLM's pictures)
     params: {fold: detections}
   planner:
     rate_hz: 30  # a timer, so that a blocked decision sees the answers come in

@@ -7,7 +7,8 @@ its port's schema when a stage reads it and when a stage writes it (a few micros
 small ones), so a stage reads fields, never string keys of a dict.
 
 Shape symbols: H, W the camera image; K detections per message; S the map's side; F frontiers;
-P points of the oracle's path.
+P points of the oracle's path; V best views an objects message carries; IH, IW the largest picture
+a VLM request carries (the request ring's `image`: a bigger one is scaled down to fit, never cut).
 """
 
 from __future__ import annotations
@@ -97,6 +98,17 @@ class FrontiersMeta(EpisodeTag):
     total: int = Field(ge=0)  # frontiers found (more than the channel holds, possibly)
 
 
+class BestView(Meta):
+    """The detection an object was best seen in (its highest-scored firm one): the frame, the box in
+    that frame's pixels (x1, y1, x2, y2), its score; `row` its pixels' row in the objects message's
+    `views` array (-1: not carried, e.g. beyond the V rows or the frame's pixels not kept)."""
+
+    frame_id: int
+    box: tuple[float, float, float, float]
+    score: float
+    row: int = -1
+
+
 class MapObject(Meta):
     id: int
     label: str
@@ -107,6 +119,8 @@ class MapObject(Meta):
     blacklisted: bool
     provisional: bool
     goal: tuple[float, float] | None  # world (x, z) to approach
+    other_labels: list[str] = []  # the other labels detections voted for it, most votes first (competing labels)
+    best_view: BestView | None = None
 
 
 class ObjectsMeta(EpisodeTag):
@@ -154,11 +168,25 @@ VlmKind = Literal["synonyms", "choose", "verify"]
 VlmError = Literal["expired", "superseded", "malformed", "refused", "timeout", "unavailable", "backend"]
 
 
+class VlmImage(Meta):
+    """The picture a request carries in its `image` array (shared memory, never in the meta): the used
+    `h` x `w` corner of it; the frame it was drawn from; verify: the expanded box drawn in red, in the
+    picture's pixels (x1, y1, x2, y2, inclusive), after any scaling to fit."""
+
+    h: int = Field(gt=0)
+    w: int = Field(gt=0)
+    frame_id: int = -1
+    box: tuple[int, int, int, int] | None = None
+    scale: float = Field(default=1.0, gt=0)  # picture pixels per frame pixel (< 1: scaled down to fit)
+
+
 class VlmRequestMeta(Meta):
     """A question for the VLM stage. `candidates` are what to choose among (choose: one description
     per frontier) or the one thing to verify (verify: a description of the candidate object);
     `points` their world (x, z), which only the `oracle` stand-in reads (a real VLM sees the image
-    or the description)."""
+    or the description). `image` set: the request's `image` array holds a picture (verify: the
+    candidate's best view with its expanded box in red); `competing`: labels the candidate might be
+    instead (its other votes, objects near it), for the prompt."""
 
     id: int = Field(ge=0)
     kind: VlmKind
@@ -168,6 +196,8 @@ class VlmRequestMeta(Meta):
     candidates: list[str] = []
     points: list[tuple[float, float]] = []
     deadline_ns: int  # CLOCK_MONOTONIC; a request still unanswered then is answered `expired`
+    competing: list[str] = []
+    image: VlmImage | None = None
 
 
 class VlmAnswerMeta(Meta):
@@ -224,11 +254,14 @@ DETECTIONS = Port(arrays={"boxes": Array("float32", ("K", 4)), "scores": Array("
                   meta=DetectionsMeta)
 MAP = Port(arrays={n: Array("bool", ("S", "S")) for n in ("obstacles", "explored", "navigable")}, meta=MapMeta)
 FRONTIERS = Port(arrays={"waypoints": Array("float64", ("F", 2))}, meta=FrontiersMeta)
-OBJECTS = Port(meta=ObjectsMeta)
+# views: the best-view frames of the candidates (MapObject.best_view.row), when the channel declares them
+OBJECTS = Port(arrays={"views": Array("uint8", ("V", "H", "W", 3), optional="views")}, meta=ObjectsMeta)
 GOAL = Port(meta=GoalMeta)
 NAV_STATUS = Port(meta=NavStatusMeta)
 PATH = Port(arrays={"points": Array("float64", ("P", 2))}, meta=PathMeta)
-VLM_REQUESTS = Port(meta=VlmRequestMeta, kind="ring")
+# image: a request's picture (VlmRequestMeta.image says its used size), when the ring declares it
+VLM_REQUESTS = Port(arrays={"image": Array("uint8", ("IH", "IW", 3), optional="images")}, meta=VlmRequestMeta,
+                    kind="ring")
 VLM_ANSWERS = Port(meta=VlmAnswerMeta, kind="ring")
 TRUTH = Port(meta=TruthMeta)
 FRAMES = Port(arrays={"rgb": Array("uint8", ("H", "W", 3))}, meta=FrameMeta)  # a camera source's RGB

@@ -16,6 +16,9 @@ Rules, with their parameters in `GraphConfig`:
   summed votes (ties: the higher best score); its score is the best score seen for that label.
 - Views: a firm detection counts as a new view when its frame id is new and its camera pose differs
   from every counted view's by more than 0.25 m or 15 deg (yaw or pitch). Confirmed = 3 views.
+- Best view: the detection with a box that saw the object best: a firm one beats a provisional one,
+  then the higher score, then the later frame. Its frame id and box (what the VLM is shown) survive
+  merges (the better of the two objects' best views is kept).
 - Rejections: `reject(id, confidence)` counts those with confidence >= 0.6; at 3 the object is
   blacklisted for good: it still absorbs detections (so they do not spawn a twin) but is never
   confirmed or given a goal again, and an object merged with it inherits the blacklist.
@@ -119,6 +122,25 @@ class View:
     pitch: float
 
 
+@dataclass(frozen=True)
+class BestSeen:
+    """The detection an object was best seen in: its frame, its box (x1, y1, x2, y2 pixels), its score."""
+
+    frame_id: int
+    box: tuple[float, float, float, float]
+    score: float
+    firm: bool
+
+    def key(self) -> tuple[bool, float, int]:
+        return self.firm, self.score, self.frame_id
+
+
+def _better(a: BestSeen | None, b: BestSeen | None) -> BestSeen | None:
+    if a is None or b is None:
+        return a or b
+    return b if b.key() > a.key() else a
+
+
 @dataclass
 class GraphObject:
     id: int
@@ -131,6 +153,7 @@ class GraphObject:
     blacklisted: bool = False
     confirmed: bool = False
     last_frame: int = -1
+    best: BestSeen | None = None  # the detection it was best seen in (boxes given to add_detection only)
     _goal_cluster: np.ndarray | None = field(default=None, repr=False)  # cached voxel points of the goal cluster
 
     @property
@@ -144,6 +167,12 @@ class GraphObject:
     @property
     def centroid(self) -> np.ndarray:
         return self.voxels.centroid
+
+    @property
+    def other_labels(self) -> list[str]:
+        """The labels detections voted for it besides its own, most votes first."""
+        own = self.label
+        return [k for k in sorted(self.votes, key=lambda k: -self.votes[k]) if k != own]
 
     @property
     def n_views(self) -> int:
@@ -196,11 +225,13 @@ class ObjectGraph:
     # -- updates ---------------------------------------------------------------------------------
     def add_detection(self, label: str, score: float, points_world: np.ndarray, frame_id: int,
                       camera_pose: Sequence[float] | Any, provisional: bool = False, *,
-                      camera_y: float | None = None, floor_y: float = 0.0) -> int | None:
+                      camera_y: float | None = None, floor_y: float = 0.0,
+                      box: Sequence[float] | None = None) -> int | None:
         """Fold one detection in; returns the id of the object it joined or created, or None if it
         was dropped (no points, or too near). `camera_pose` is (x, z, yaw, pitch); the camera's
         height is `camera_y`, else floor_y + cfg.camera_height. `provisional`: the caller's flag
-        for a box touching the image edge. The returned object may be blacklisted."""
+        for a box touching the image edge. `box`: the detection's (x1, y1, x2, y2) in its frame, for the
+        object's best view. The returned object may be blacklisted."""
         cfg = self.cfg
         pts = np.asarray(points_world, np.float64).reshape(-1, 3)
         pts = pts[np.isfinite(pts).all(axis=1)]
@@ -228,6 +259,9 @@ class ObjectGraph:
         obj.best_scores[label] = max(obj.best_scores.get(label, 0.0), float(score))
         obj.n_detections += 1
         obj.last_frame = max(obj.last_frame, int(frame_id))
+        if box is not None:
+            seen = BestSeen(int(frame_id), tuple(float(v) for v in box), float(score), not provisional)
+            obj.best = _better(obj.best, seen)
         if not provisional:
             self._add_view(obj, View(int(frame_id), x, z, yaw, pitch))
         obj = self._consolidate(obj)
@@ -266,6 +300,9 @@ class ObjectGraph:
                 "centroid": [round(float(v), 3) for v in o.centroid], "n_views": o.n_views,
                 "confirmed": o.confirmed, "blacklisted": o.blacklisted, "provisional": o.provisional,
                 "goal": None if goal is None else [round(goal[0], 3), round(goal[1], 3)],
+                "other_labels": o.other_labels,
+                "best_view": None if o.best is None else {"frame_id": o.best.frame_id, "score": round(o.best.score, 4),
+                                                          "box": [round(v, 1) for v in o.best.box]},
             })
         return out
 
@@ -345,6 +382,7 @@ class ObjectGraph:
             keep.rejections = max(keep.rejections, gone.rejections)
             keep.blacklisted = keep.blacklisted or gone.blacklisted
             keep.last_frame = max(keep.last_frame, gone.last_frame)
+            keep.best = _better(keep.best, gone.best)
             keep.confirmed = keep.n_views >= self.cfg.min_views
             del self._objects[gone.id]
             obj = keep

@@ -8,6 +8,11 @@ appended to the run folder's objects.jsonl (a swapped or restarted mapper append
 line of an episode index wins), its map and the path driven written to maps/INDEX.npz
 (stages.mapping.episode_map: what the episode's top-down picture is drawn from).
 
+Best views (`objects` with a `views` array, V rows): the mapper keeps the RGB of its recent frames
+and of every frame an object's best view names (`views.FrameKeeper`), and carries the best-view
+frames of the first V candidates (objects of the target's labels, not blacklisted, in the message's
+order) in the rows their `best_view.row` names; a row is rewritten only when its frame changes.
+
 `fold: detections` (the synchronous baselines, triggered by `detections`): each detections message
 is the loop's one frame, folded whole: its depth and pose (carried beside the boxes) into the map,
 its boxes into the graph, and the outputs carry that frame's id and step. `obs` is then not read.
@@ -32,6 +37,7 @@ from stages.mapping.frontiers import extract_frontiers
 from stages.mapping.object_graph import GraphConfig, ObjectGraph
 from stages.mapping.obstacle_map import MapConfig, ObstacleMap
 from stages.mapping.projection import back_project
+from stages.mapping.views import FrameKeeper, fill_rows
 
 
 class MapperParams(StageParams):
@@ -43,19 +49,26 @@ class MapperParams(StageParams):
     # obs: every frame into the map, the newest detections into the graph; detections: each detections
     # message is one frame, map and graph (a synchronous agent's loop: trigger the mapper by detections)
     fold: Literal["obs", "detections"] = "obs"
+    # V: the candidates' best-view frames the objects message carries (its `views` array); 0: none
+    best_views: int = Field(default=0, ge=0, le=16)
 
 
 class MapperStage(Stage):
     Params = MapperParams
 
-    reads = {"obs": m.OBS.only("depth", "pose"), "detections": m.DETECTIONS.optional()}
+    reads = {"obs": m.OBS.only("depth", "pose", "rgb"), "detections": m.DETECTIONS.optional()}
     writes = {"map": m.MAP, "frontiers": m.FRONTIERS, "objects": m.OBJECTS}
 
     @classmethod
+    def dims(cls, params: BaseModel) -> dict[str, int]:
+        return {"V": params.best_views} if params.best_views else {}
+
+    @classmethod
     def ports(cls, params: BaseModel) -> tuple[dict[str, Port], dict[str, Port]]:
+        writes = {**cls.writes, "objects": m.OBJECTS.requiring("views")} if params.best_views else cls.writes
         if params.fold == "detections":  # the frame comes with its detections
-            return {"obs": m.OBS.only("depth", "pose").optional(), "detections": m.DETECTIONS}, cls.writes
-        return cls.reads, cls.writes
+            return {"obs": m.OBS.only("depth", "pose", "rgb").optional(), "detections": m.DETECTIONS}, writes
+        return cls.reads, writes
 
     def setup(self, ctx: StageContext) -> None:
         cv2.setNumThreads(max(1, ctx.threads))  # OpenCV's own pool fights the other stages otherwise
@@ -67,6 +80,11 @@ class MapperStage(Stage):
         self.episode_id = ""
         self.last_detections = -1
         self.vocabulary = ""  # the detector's label set, from its newest message (kept across episodes)
+        self.keeper = FrameKeeper()
+        self.views: np.ndarray | None = None  # the `views` rows, when the objects channel carries them
+        if ctx.carries("objects", "views"):
+            self.views = np.zeros((ctx.dims["V"], ctx.dims["H"], ctx.dims["W"], 3), np.uint8)
+        self.view_rows: list[int | None] = [None] * (0 if self.views is None else len(self.views))
 
     def _reset(self, index: int, episode: str, pose: np.ndarray, cam: m.CameraMeta) -> None:
         """Empty maps centred on the episode's first pose (as VLFM's: the start is the map centre)."""
@@ -79,6 +97,7 @@ class MapperStage(Stage):
         self.target_labels: list[str] = []
         self.off_map = False
         self.track = PathTrack()
+        self.keeper.clear()
 
     def step(self, inputs: Inputs) -> Outputs | None:
         dets = inputs.get("detections")  # an optional port unless fold is detections
@@ -92,6 +111,9 @@ class MapperStage(Stage):
         if meta.index != self.episode:
             self._reset(meta.index, meta.episode, pose, cam)
         self.track.add(pose)
+        obs = inputs.get("obs")
+        if self.views is not None and obs is not None and "rgb" in obs.arrays and obs.meta.index == self.episode:
+            self.keeper.add(obs.frame_id, obs.arrays["rgb"])
         try:
             self.map.update(np.asarray(frame.arrays["depth"]), pose, cam.hfov_deg, cam.height, cam.min_depth,
                             cam.max_depth, cam.floor_y)
@@ -116,14 +138,16 @@ class MapperStage(Stage):
             wp[i] = f.waypoint_xz if f.waypoint_xz is not None else cfg.px_to_world(*f.waypoint_px)
             lengths.append(round(f.length_px / cfg.px_per_m, 2))
         tag = {"index": meta.index, "episode": meta.episode}
+        objects = self._objects_meta(pose)
         return {
             "map": Out({"obstacles": self.map.obstacles, "explored": self.map.explored,
                         "navigable": self.map.navigable},
                        m.MapMeta(**tag, origin_xz=cfg.origin_xz, px_per_m=cfg.px_per_m, step=step)),
             "frontiers": Out({"waypoints": wp}, m.FrontiersMeta(**tag, n=len(lengths), lengths_m=lengths,
                                                                 total=len(fronts))),
-            "objects": Out({}, m.ObjectsMeta(**tag, **self._objects_meta(pose), target_labels=self.target_labels,
-                                                    vocabulary=self.vocabulary)),
+            "objects": Out({} if self.views is None else {"views": self.views},
+                           m.ObjectsMeta(**tag, **objects, target_labels=self.target_labels,
+                                         vocabulary=self.vocabulary)),
         }
 
     def _objects_meta(self, pose: np.ndarray) -> dict:
@@ -134,7 +158,21 @@ class MapperStage(Stage):
         n = len(objs)
         while n and len(msgpack.packb(objs[:n])) > limit:
             n = n * 3 // 4
+        if self.views is not None:
+            self._rows(objs[:n])
         return {"objects": objs[:n], "total": len(objs)}
+
+    def _rows(self, objs: list[dict]) -> None:
+        """Keep the best-view frames (the candidates' first), and carry the first V candidates' in `views`."""
+        targets = set(self.target_labels)
+        cands = [o for o in objs if o["label"] in targets and not o["blacklisted"] and o["best_view"]]
+        others = [o for o in objs if o["best_view"] and o not in cands]
+        self.keeper.retain([o["best_view"]["frame_id"] for o in cands + others])
+        carried = [o for o in cands if self.keeper.get(o["best_view"]["frame_id"]) is not None][: len(self.views)]
+        self.view_rows = fill_rows(self.views, self.view_rows, [o["best_view"]["frame_id"] for o in carried],
+                                   self.keeper)
+        for i, o in enumerate(carried):
+            o["best_view"]["row"] = i
 
     def _dump(self) -> None:
         if self.episode is None or self.ctx.run_dir is None:
@@ -168,4 +206,5 @@ class MapperStage(Stage):
                 pts = pts[rng.choice(len(pts), self.p.max_points, replace=False)]
             edge = x1 <= 1 or y1 <= 1 or x2 >= w - 1 or y2 >= h - 1  # VLFM: cut off by the frame
             self.graph.add_detection(label, float(dets.arrays["scores"][i]), pts, dets.frame_id, pose,
-                                     provisional=edge, camera_y=floor_y + cam.height, floor_y=floor_y)
+                                     provisional=edge, camera_y=floor_y + cam.height, floor_y=floor_y,
+                                     box=(x1, y1, x2, y2))

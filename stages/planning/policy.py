@@ -145,6 +145,7 @@ class Request:
     text: str = ""
     object_id: int | None = None  # verify: which object
     distance_m: float = 0.0  # verify: how far the robot was
+    competing: list[str] = field(default_factory=list)  # verify: what else it may be (its other votes, its neighbours)
 
 
 @dataclass
@@ -389,8 +390,10 @@ class RtnavPolicy:
             others = self._nearby_labels(view, (o.centroid[0], o.centroid[2]), exclude=o.id)
             desc = (f"a {o.label} (detector score {o.score:.2f}, seen in {o.n_views} views) {d:.1f} m away"
                     + (f"; near it: {', '.join(others)}" if others else ""))
+            targets = set(view.target_labels)
+            competing = [lb for lb in dict.fromkeys([*o.other_labels, *others]) if lb not in targets and lb != o.label]
             self._ask(requests, "verify", [desc], [o.goal], view.now_s + cfg.verify_deadline_s,
-                      object_id=o.id, distance_m=d)
+                      object_id=o.id, distance_m=d, competing=competing)
             asked.add(o.id)
             self._record(records, view, "verify", f"recheck within {cfg.provisional_m:g} m" if recheck
                          else "candidate confirmed", object=o.id, label=o.label, distance_m=round(d, 2))

@@ -7,6 +7,12 @@ are on. Every decision is appended, with its time, inputs and reason, to `decisi
 run folder. The synonyms step ranks the labels of the vocabulary the detector reports in (the
 objects' `vocabulary`), so planner and detector never have to agree on it by hand.
 
+Pictures (the `vlm_requests` ring declares an `image` array, IH x IW): a verify request carries the
+frame its object was best seen in, from the `objects` message's `views` row the object's
+`best_view.row` names, with the expanded box in red (`pictures.py`); a request without a picture (no
+row for the object, choose, synonyms) carries zeros and `image: null`. Without the array every request
+is words only.
+
 Per episode it reports what only it knows (the VLM stage reports the calls, errors and latencies):
 `planner_requests` (requests sent, by kind) and `planner_ignored` (answers it could not use, by why:
 `choice_stale`, `choice_ignored`, `verdict_ignored`, `synonyms_ignored`).
@@ -36,9 +42,10 @@ from typing import IO, Literal
 import numpy as np
 from pydantic import Field, model_validator
 
-from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext, StageParams
+from pipeline.stage import Inputs, Out, Outputs, Received, Stage, StageContext, StageParams
 from stages.common import messages as m
-from stages.planning.policy import PolicyConfig, RtnavPolicy, View
+from stages.planning.pictures import into, verify_picture
+from stages.planning.policy import PolicyConfig, Request, RtnavPolicy, View
 from stages.planning.synonyms import VOCABULARIES, VocabularyRanker, vocabulary_of
 
 IGNORED = ("choice_stale", "choice_ignored", "verdict_ignored", "synonyms_ignored")
@@ -106,6 +113,11 @@ class PlannerStage(Stage):
         self.waiting: Waiting | None = None
         self.frames = self.mismatches = 0
         self.wait_s = 0.0
+        self.picture_shape: tuple[int, int, int] | None = None  # the request ring's `image` array (IH, IW, 3)
+        if self.has_vlm and ctx.carries("vlm_requests", "image"):
+            self.picture_shape = (ctx.dims["IH"], ctx.dims["IW"], 3)
+            self.blank = np.zeros(self.picture_shape, np.uint8)
+        self.objects_in: Received | None = None  # this step's objects message (its views rows)
 
     def _rank(self, aliases: list[str]) -> list[str]:
         """The detector's labels nearest to the VLM's aliases, in the vocabulary it reports in."""
@@ -123,6 +135,7 @@ class PlannerStage(Stage):
         self.ctx_ns = self.ctx.now_ns()
         now_s = s.sim_time if self.ctx.params.policy_clock == "sim" else self.ctx_ns / 1e9
         ob = inputs["objects"]
+        self.objects_in = ob if ob is not None and ob.meta.index == s.index else None
         if ob is not None and ob.meta.index == s.index:
             self.vocabulary = ob.meta.vocabulary or self.vocabulary
         self.inbox += [a.meta for a in inputs.get("vlm_answers") or []]
@@ -190,10 +203,7 @@ class PlannerStage(Stage):
         out: Outputs = {} if wait else {"goal": Out({}, decision.goal, frame_id=frame_id)}
         if self.has_vlm and decision.requests:
             self.sent.update(r.kind for r in decision.requests)
-            out["vlm_requests"] = [Out({}, m.VlmRequestMeta(
-                id=r.id, kind=r.kind, index=s.index, target=s.category, text=r.text, candidates=r.candidates,
-                points=r.points, deadline_ns=self._deadline_ns(r.deadline_s, view.now_s)))
-                for r in decision.requests]
+            out["vlm_requests"] = [self._request(r, s, view) for r in decision.requests]
         if decision.queries is not None and "queries" in self.ctx.channels:
             out["queries"] = Out({}, m.QueriesMeta(index=s.index, episode=s.episode, labels=decision.queries))
         for rec in decision.records:
@@ -209,6 +219,28 @@ class PlannerStage(Stage):
             self._write({"t": round(view.now_s, 3), "index": view.index, "phase": self.policy.phase, "kind": "wait",
                          "reason": f"blocking on {len(ids)} VLM answers", "requests": ids, "frame": frame_id})
         return out
+
+    def _request(self, r: Request, s: m.StateMeta, view: View) -> Out:
+        """One request message: the policy's question, and its picture when the ring carries pictures."""
+        pic, image = self._picture(r) if self.picture_shape is not None else (None, None)
+        meta = m.VlmRequestMeta(id=r.id, kind=r.kind, index=s.index, target=s.category, text=r.text,
+                                candidates=r.candidates, points=r.points, competing=r.competing, image=image,
+                                deadline_ns=self._deadline_ns(r.deadline_s, view.now_s))
+        if self.picture_shape is None:
+            return Out({}, meta)
+        return Out({"image": self.blank if pic is None else into(self.picture_shape, pic)}, meta)
+
+    def _picture(self, r: Request) -> tuple[np.ndarray | None, m.VlmImage | None]:
+        """verify: the object's best view (its row of this step's objects message) with the box in red."""
+        ob = self.objects_in
+        if r.kind != "verify" or r.object_id is None or ob is None or "views" not in ob.arrays:
+            return None, None
+        o = next((o for o in ob.meta.objects if o.id == r.object_id), None)
+        bv = o.best_view if o is not None else None
+        if bv is None or not 0 <= bv.row < len(ob.arrays["views"]):
+            return None, None
+        h, w = self.picture_shape[:2]
+        return verify_picture(np.asarray(ob.arrays["views"][bv.row]), bv.box, bv.frame_id, h, w)
 
     def _deadline_ns(self, deadline_s: float, now_s: float) -> int:
         """A deadline of the policy's clock on the context's (the VLM stage's), the same time from now."""

@@ -1,10 +1,12 @@
 """Every prompt the VLM stage sends, in one place.
 
-`PAPER_*` are the seed paper's appendix prompts verbatim (for an image-capable model; kept for
-reference and for a future image payload). The `*_TEXT` templates are what the stage sends today:
-the request ring carries no image, so the planner describes in words what the image would show
-(detector and object-graph labels, scores, distances, competing labels), and a small text model
-needs the question at the end and a one-word answer asked for explicitly. Each yes/no prompt keeps
+`PAPER_*` are the seed paper's appendix prompts verbatim, for an image-capable model: a verify
+request that carries its picture (the candidate's best view, its expanded box in red) goes to a
+backend that shows pictures (`openai` through chat) as `PAPER_VERIFY` with the picture. The `*_TEXT`
+templates are the words-only questions (a request without a picture, a text-only backend: `local`,
+`openai` with `completions`): the planner describes in words what the image would show (detector
+and object-graph labels, scores, distances, competing labels), and a small text model needs the
+question at the end and a one-word answer asked for explicitly. Each yes/no prompt keeps
 the parts shared between candidates first, so an in-process model reuses their evaluation.
 """
 
@@ -114,6 +116,15 @@ def _context(text: str) -> str:
 def verify_prompt(target: str, candidate: str, text: str = "", style: str = "instruct") -> str:
     t = VERIFY_TEXT if style == "instruct" else FEWSHOT_VERIFY
     return t.format(target=_name(target), candidate=_desc(candidate), context=_context(text))
+
+
+def verify_image_prompt(target: str, competing: list[str] = ()) -> str:
+    """`PAPER_VERIFY` for a picture with the candidate in a red box; its "Note" line only when there are
+    competing labels (the paper: "included in the prompt when available")."""
+    text = PAPER_VERIFY.format(target=_name(target), competing_label=", ".join(_name(c) for c in competing))
+    if not competing:
+        text = "\n".join(ln for ln in text.split("\n") if not ln.startswith("Note:"))
+    return text
 
 
 def frontier_prompt(target: str, candidate: str, text: str = "", style: str = "instruct") -> str:

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from stages.common.messages import VlmError, VlmRequestMeta
 
 PRIORITY = {"verify": 0, "synonyms": 1, "choose": 2}
@@ -23,6 +25,7 @@ PRIORITY = {"verify": 0, "synonyms": 1, "choose": 2}
 class Pending:
     request: VlmRequestMeta
     stamp_ns: int  # when the request was written (the ring's write time), monotonic ns
+    image: np.ndarray | None = None  # the request's picture (RGB uint8, its used h x w), if it carries one
 
 
 class RequestQueue:

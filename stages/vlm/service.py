@@ -164,7 +164,8 @@ class VlmService:
         limit = max(1, self.backend.concurrency)
         while self.queue and ((self.backend.inline and not virtual) or len(self.flights) < limit):
             p = self.queue.pop_next()
-            job = Job(p.request, p.stamp_ns, self.truth, now_ns=(lambda t=now_ns: t) if virtual else time.monotonic_ns)
+            job = Job(p.request, p.stamp_ns, self.truth, image=p.image,
+                      now_ns=(lambda t=now_ns: t) if virtual else time.monotonic_ns)
             f = Flight(p, job)
             if virtual:
                 self._answer_virtual(f, now_ns)

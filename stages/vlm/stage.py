@@ -1,7 +1,8 @@
 """The VLM stage: a thin adapter from the `requests` ring to `VlmService` and back to `answers`.
 
 Runs on a timer (e.g. `rate_hz: 20`). Each step hands the ring's new requests (stamped with their
-write time) and the newest `truth` to the service, and publishes at most one answer (a burst
+write time; with their picture, the used `image.h` x `image.w` corner of the ring's `image` array,
+copied, when the ring carries pictures) and the newest `truth` to the service, and publishes at most one answer (a burst
 drains one per step: its tests pin that rule; the runtime would take a list). The model runs in a worker
 thread, so a step takes a fraction of a millisecond whatever the backend is doing (p99 ~3 ms here).
 
@@ -27,11 +28,12 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 from pydantic import BaseModel, Field
 
 from pipeline.choice import Choice
 from pipeline.latency import LatencySpec, Lognormal
-from pipeline.stage import Column, Inputs, Out, Outputs, Stage, StageContext, StageParams
+from pipeline.stage import Column, Inputs, Out, Outputs, Received, Stage, StageContext, StageParams
 from stages.common import messages as m
 from stages.vlm.backends.local import LocalConfig
 from stages.vlm.backends.openai_api import OpenAIConfig
@@ -45,6 +47,14 @@ BackendChoice = Choice(LocalConfig, OpenAIConfig, OracleConfig)
 class VlmParams(StageParams):
     backend: BackendChoice = Field(default_factory=LocalConfig)
     results_every_s: float = Field(default=2.0, gt=0)
+
+
+def picture(r: Received) -> np.ndarray | None:
+    """A request's picture: the used corner of its `image` array (copied: the ring's cell is reused), or None."""
+    im = r.meta.image
+    if im is None or "image" not in r.arrays:
+        return None
+    return np.array(r.arrays["image"][: im.h, : im.w], np.uint8, copy=True)
 
 
 COLUMNS = [Column("vlm_backend", "vlm"), Column("vlm_answered", "answers"), Column("vlm_failed", "errors"),
@@ -93,7 +103,7 @@ class VlmStage(Stage):
         truth = inputs.get("truth")
         for index in [*(r.meta.index for r in reqs), *([truth.meta.index] if truth else [])]:
             self._see(index)
-        self.service.tick(now, [Pending(r.meta, r.write_ns) for r in reqs], truth.meta if truth else None)
+        self.service.tick(now, [Pending(r.meta, r.write_ns, picture(r)) for r in reqs], truth.meta if truth else None)
         answer = self.service.pop_answer(self.ctx.now_ns())
         if self._last_results is None or self.ctx.now_ns() - self._last_results >= self.p.results_every_s * 1e9:
             self.write_results()

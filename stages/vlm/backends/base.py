@@ -35,7 +35,7 @@ class Job:
     request: VlmRequestMeta
     stamp_ns: int
     truth: TruthMeta | None = None
-    image: np.ndarray | None = None  # RGB uint8; the request ring carries none today
+    image: np.ndarray | None = None  # the request's picture (RGB uint8), when it carries one
     cancelled: threading.Event = field(default_factory=threading.Event)
     now_ns: Callable[[], int] = time.monotonic_ns  # the run's clock (lockstep: the request's virtual start)
 
@@ -88,6 +88,7 @@ class Backend:
     inline = False  # True: cheap, answered in the stage's own step (the oracle stand-in)
     concurrency = 1  # jobs in flight at once
     in_process = False  # True: the model lives in this process (close() waits for its running call)
+    sees_images = False  # True: a request's picture is shown to the model (else it gets the words alone)
 
     def answer(self, job: Job) -> Result:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -114,6 +115,8 @@ class ModelBackend(Backend):
         if r.kind == "verify":
             if not r.candidates:
                 raise VlmFailure("refused", f"verify request {r.id} has no candidate to verify")
+            if job.image is not None and self.sees_images:
+                return Result(p_yes=self.p_yes(prompts.verify_image_prompt(r.target, r.competing), job))
             return Result(p_yes=self.p_yes(prompts.verify_prompt(r.target, r.candidates[0], r.text, style), job))
         if r.kind == "choose":
             if not r.candidates:

@@ -1,8 +1,10 @@
 """The `openai` backend: any OpenAI-compatible server (vLLM, llama.cpp's server, Ollama) through the
 `openai` client. Yes/no questions are one call each with temperature 0, `max_tokens` 1 and the
-first token's top-20 logprobs; the alias list is one short generation. Every call's timeout is
-the smaller of `timeout_s` and the time left to the request's deadline, and a call that timed out,
-could not connect or met a 5xx/429 is retried at most `retries` times while time is left.
+first token's top-20 logprobs; the alias list is one short generation. A request's picture (verify:
+the candidate's view with its red box) goes through chat as an image part after the text, a PNG
+data URL (`image_format`), with the paper's prompt; `completions` and `images: false` send words only.
+Every call's timeout is the smaller of `timeout_s` and the time left to the request's deadline, and
+a call that timed out, could not connect or met a 5xx/429 is retried at most `retries` times while time is left.
 
 Errors: a 4xx (bad request, context overflow, unknown model, auth) or a content-filter stop is
 `refused` (the server declined to answer: asking again gets the same); no connection, a dropped
@@ -37,18 +39,23 @@ class OpenAIConfig(ModelConfig):
     retry_backoff_s: float = Field(default=0.2, ge=0)
     top_logprobs: int = Field(default=20, ge=1, le=20)
     concurrency: int = Field(default=1, ge=1, le=16)  # requests in flight at once (vLLM batches them)
+    images: bool = True  # chat: show a request's picture to the model (False: a text-only model, words only)
+    image_format: Literal["png", "jpeg"] = "png"  # png: lossless, what the planner drew arrives as drawn
     jpeg_quality: int = Field(default=90, ge=10, le=100)
 
     def build(self, threads: int = 1) -> OpenAIBackend:
         return OpenAIBackend(self)
 
 
-def image_part(rgb: np.ndarray, quality: int = 90) -> dict:
-    """An RGB uint8 image as a chat content part (a JPEG data URL)."""
-    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [int(cv2.IMWRITE_JPEG_QUALITY), quality])
+def image_part(rgb: np.ndarray, fmt: str = "png", quality: int = 90) -> dict:
+    """An RGB uint8 picture as a chat content part: a PNG (or JPEG) data URL. The one place a picture
+    becomes base64: inside the pipeline it is an array in shared memory."""
+    ext, params = (".png", []) if fmt == "png" else (".jpg", [int(cv2.IMWRITE_JPEG_QUALITY), quality])
+    ok, buf = cv2.imencode(ext, np.ascontiguousarray(rgb[..., ::-1]), params)
     if not ok:
-        raise VlmFailure("backend", "the image could not be JPEG-encoded")
-    return {"type": "image_url", "image_url": {"url": "data:image/jpeg;base64," + base64.b64encode(buf).decode()}}
+        raise VlmFailure("backend", f"the picture could not be encoded as {fmt}")
+    mime = "image/png" if fmt == "png" else "image/jpeg"
+    return {"type": "image_url", "image_url": {"url": f"data:{mime};base64," + base64.b64encode(buf).decode()}}
 
 
 class OpenAIBackend(ModelBackend):
@@ -65,6 +72,10 @@ class OpenAIBackend(ModelBackend):
     @property
     def concurrency(self) -> int:  # type: ignore[override]
         return self.cfg.concurrency
+
+    @property
+    def sees_images(self) -> bool:  # type: ignore[override]
+        return self.cfg.images and self.cfg.endpoint == "chat"
 
     # ---- the two primitives ------------------------------------------------------------------------
     def p_yes(self, prompt: str, job: Job) -> float:
@@ -114,8 +125,9 @@ class OpenAIBackend(ModelBackend):
                 common["logprobs"] = self.cfg.top_logprobs
             return self.client.completions.create(prompt=prompt, **common)
         content: Any = prompt
-        if job.image is not None:
-            content = [image_part(job.image, self.cfg.jpeg_quality), {"type": "text", "text": prompt}]
+        if job.image is not None and self.sees_images:
+            content = [{"type": "text", "text": prompt},
+                       image_part(job.image, self.cfg.image_format, self.cfg.jpeg_quality)]
         if logprobs:
             common.update(logprobs=True, top_logprobs=self.cfg.top_logprobs)
         return self.client.chat.completions.create(

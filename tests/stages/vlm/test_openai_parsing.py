@@ -1,5 +1,5 @@
 """Reading OpenAI-style replies without a server: first-token logprobs of chat and completions replies,
-replies that do not answer (malformed), and the JPEG image part."""
+replies that do not answer (malformed), and the image parts (PNG, lossless; JPEG)."""
 
 from __future__ import annotations
 
@@ -57,12 +57,16 @@ def test_empty_generated_text_is_malformed() -> None:
     assert reply_text(NS(choices=[NS(text="['sofa']", message=None)])) == "['sofa']"
 
 
-def test_image_part_is_a_jpeg_data_url_of_the_image() -> None:
-    rgb = np.zeros((24, 32, 3), np.uint8)
+def test_image_part_is_a_png_data_url_of_the_image_and_jpeg_on_request() -> None:
+    rgb = np.random.default_rng(0).integers(0, 256, (24, 32, 3), dtype=np.uint8)
     rgb[..., 0] = 200  # red
     part = image_part(rgb)
     assert part["type"] == "image_url"
     head, data = part["image_url"]["url"].split(",", 1)
+    assert head == "data:image/png;base64"
+    bgr = cv2.imdecode(np.frombuffer(base64.b64decode(data), np.uint8), cv2.IMREAD_COLOR)
+    assert np.array_equal(bgr[..., ::-1], rgb)  # lossless, RGB order kept
+    head, data = image_part(rgb, "jpeg")["image_url"]["url"].split(",", 1)
     assert head == "data:image/jpeg;base64"
     bgr = cv2.imdecode(np.frombuffer(base64.b64decode(data), np.uint8), cv2.IMREAD_COLOR)
-    assert bgr.shape == (24, 32, 3) and bgr[..., 2].mean() > 180 and bgr[..., 0].mean() < 30
+    assert bgr.shape == (24, 32, 3) and bgr[..., 2].mean() > 180
