@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.stage import Received, received
+from pipeline.stage import Received, Stage, StageContext, received
+from shm.layout import ArraySpec, MessageSpec
 from stages.common import messages as m
+from stages.planning.stage import PlannerStage
 
 CAMERA = m.CameraMeta(hfov_deg=79.0, height=0.88, min_depth=0.5, max_depth=5.0, floor_y=0.0)
 LIMITS = m.LimitsMeta(v_max=0.25, w_max=0.52, radius=0.18)
@@ -36,3 +38,46 @@ def path(pts: list[tuple[float, float]], gid: int = 1, status: str = "ok", map_s
     arr[:len(pts)] = np.reshape(pts, (-1, 2))
     return received({"points": arr}, m.PathMeta(index=0, episode="e", goal_id=gid, status=status, n=len(pts),
                                                 map_step=map_step, bumps=bumps, replans=1))
+
+
+def with_arrays(stage_cls: type[Stage], arrays: dict[str, dict[str, tuple[str, tuple[int, ...]]]],
+                params: dict | None = None, dims: dict[str, int] | None = None, **kw) -> Stage:
+    """`stage_cls.for_test(...)` whose channels also hold the optional `arrays` given per port (name ->
+    (dtype, shape)), as a graph that declares them would: set up after they are added."""
+    ctx = StageContext.for_test(stage_cls, params, dims, **kw)
+    for port, extra in arrays.items():
+        specs = ctx.reads if port in ctx.reads else ctx.writes
+        old = specs[port]
+        added = (ArraySpec(n, np.dtype(d).str, tuple(s)) for n, (d, s) in extra.items())
+        specs[port] = MessageSpec((*old.arrays, *added), meta_max=old.meta_max)
+    stage = stage_cls()
+    stage.ctx = ctx
+    stage.setup(ctx)
+    return stage
+
+
+def noise_frame(h: int = 240, w: int = 320, seed: int = 0) -> np.ndarray:
+    """An RGB frame of random pixels, never pure red (green and blue never 0): a copy or crop of it checks exactly."""
+    rgb = np.random.default_rng(seed).integers(0, 256, (h, w, 3), dtype=np.uint8)
+    rgb[..., 1:] |= 1
+    return rgb
+
+
+def candidate(oid: int = 7, label: str = "couch", box=(100.0, 80.0, 180.0, 150.0), frame_id: int = 42, row: int = 0,
+              other_labels: tuple[str, ...] = ("bed",), x: float = 0.0, z: float = -3.0) -> m.MapObject:
+    """A confirmed candidate object whose best view is row `row` of the objects message's `views`."""
+    return m.MapObject(id=oid, label=label, score=0.7, centroid=(x, 0.5, z), n_views=3, confirmed=True,
+                       blacklisted=False, provisional=False, goal=(x, z), other_labels=list(other_labels),
+                       best_view=m.BestView(frame_id=frame_id, box=box, score=0.7, row=row))
+
+
+def objects_with_views(objs: list[m.MapObject], views: np.ndarray, target_labels=("couch",)) -> Received:
+    return received({"views": views}, m.ObjectsMeta(index=0, episode="e", objects=objs, total=len(objs),
+                                                    target_labels=list(target_labels), vocabulary="coco"))
+
+
+def planner_with_pictures(ih: int = 240, iw: int = 320, h: int = 240, w: int = 320, v: int = 2) -> Stage:
+    """The planner with a request ring that carries ih x iw pictures and objects that carry v views of h x w."""
+    return with_arrays(PlannerStage, {"vlm_requests": {"image": ("uint8", (ih, iw, 3))},
+                                      "objects": {"views": ("uint8", (v, h, w, 3))}},
+                       dims={"F": 8, "IH": ih, "IW": iw, "V": v, "H": h, "W": w})
