@@ -42,7 +42,9 @@ stages:
     restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
     latency: {lognormal: {median_ms: 136, sigma: 0.37, floor_ms: 90}}
   mapper:
-    params: {min_obstacle_height: 0.15, best_views: 4}  # the objects carry 4 candidates' best-view frames
+    # the objects carry 4 candidates' best-view frames (verify pictures) and the newest frame of each of
+    # 8 heading sectors at 160x120 (choose panels): 1.4 MB a message
+    params: {min_obstacle_height: 0.15, best_views: 4, looks: 8}
     latency: {lognormal: {median_ms: 41, sigma: 0.64, floor_ms: 20}}
     restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
   planner:

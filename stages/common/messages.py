@@ -7,8 +7,9 @@ its port's schema when a stage reads it and when a stage writes it (a few micros
 small ones), so a stage reads fields, never string keys of a dict.
 
 Shape symbols: H, W the camera image; K detections per message; S the map's side; F frontiers;
-P points of the oracle's path; V best views an objects message carries; IH, IW the largest picture
-a VLM request carries (the request ring's `image`: a bigger one is scaled down to fit, never cut).
+P points of the oracle's path; V best views an objects message carries, L its looks (heading
+sectors) of LH x LW; IH, IW the largest picture a VLM request carries (the request ring's `image`:
+a bigger one is scaled down to fit, never cut).
 """
 
 from __future__ import annotations
@@ -123,11 +124,23 @@ class MapObject(Meta):
     best_view: BestView | None = None
 
 
+class Look(Meta):
+    """A frame the robot saw in one heading sector (row `row` of the objects message's `looks` array,
+    scaled down): its frame id, the camera's pose (x, z, yaw, pitch), horizontal FoV and world height (y)."""
+
+    frame_id: int
+    pose: tuple[float, float, float, float]
+    hfov_deg: float = Field(gt=0, lt=180)
+    camera_y: float
+    row: int = Field(ge=0)
+
+
 class ObjectsMeta(EpisodeTag):
     objects: list[MapObject]
     total: int = Field(ge=0)
     target_labels: list[str] = []  # the detector's labels that match the episode's target
     vocabulary: str = ""  # the newest detections' vocabulary (coco, categories, open); "": none seen yet
+    looks: list[Look] = []  # the `looks` rows in use, when the channel carries them
 
 
 class GoalMeta(EpisodeTag):
@@ -178,6 +191,7 @@ class VlmImage(Meta):
     frame_id: int = -1
     box: tuple[int, int, int, int] | None = None
     scale: float = Field(default=1.0, gt=0)  # picture pixels per frame pixel (< 1: scaled down to fit)
+    panels: int = Field(default=0, ge=0)  # choose: one numbered panel per candidate, row-major in a grid
 
 
 class VlmRequestMeta(Meta):
@@ -255,7 +269,9 @@ DETECTIONS = Port(arrays={"boxes": Array("float32", ("K", 4)), "scores": Array("
 MAP = Port(arrays={n: Array("bool", ("S", "S")) for n in ("obstacles", "explored", "navigable")}, meta=MapMeta)
 FRONTIERS = Port(arrays={"waypoints": Array("float64", ("F", 2))}, meta=FrontiersMeta)
 # views: the best-view frames of the candidates (MapObject.best_view.row), when the channel declares them
-OBJECTS = Port(arrays={"views": Array("uint8", ("V", "H", "W", 3), optional="views")}, meta=ObjectsMeta)
+# looks: the newest frame per heading sector, scaled down to LH x LW (ObjectsMeta.looks), for choose panels
+OBJECTS = Port(arrays={"views": Array("uint8", ("V", "H", "W", 3), optional="views"),
+                       "looks": Array("uint8", ("L", "LH", "LW", 3), optional="looks")}, meta=ObjectsMeta)
 GOAL = Port(meta=GoalMeta)
 NAV_STATUS = Port(meta=NavStatusMeta)
 PATH = Port(arrays={"points": Array("float64", ("P", 2))}, meta=PathMeta)

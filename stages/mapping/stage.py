@@ -12,6 +12,8 @@ Best views (`objects` with a `views` array, V rows): the mapper keeps the RGB of
 and of every frame an object's best view names (`views.FrameKeeper`), and carries the best-view
 frames of the first V candidates (objects of the target's labels, not blacklisted, in the message's
 order) in the rows their `best_view.row` names; a row is rewritten only when its frame changes.
+Looks (`looks: L`): the newest frame per heading sector, scaled down, with its pose (`ObjectsMeta.looks`),
+for the planner's `choose` panels.
 
 `fold: detections` (the synchronous baselines, triggered by `detections`): each detections message
 is the loop's one frame, folded whole: its depth and pose (carried beside the boxes) into the map,
@@ -37,7 +39,7 @@ from stages.mapping.frontiers import extract_frontiers
 from stages.mapping.object_graph import GraphConfig, ObjectGraph
 from stages.mapping.obstacle_map import MapConfig, ObstacleMap
 from stages.mapping.projection import back_project
-from stages.mapping.views import FrameKeeper, fill_rows
+from stages.mapping.views import FrameKeeper, SectorLooks, fill_rows
 
 
 class MapperParams(StageParams):
@@ -51,6 +53,9 @@ class MapperParams(StageParams):
     fold: Literal["obs", "detections"] = "obs"
     # V: the candidates' best-view frames the objects message carries (its `views` array); 0: none
     best_views: int = Field(default=0, ge=0, le=16)
+    # L: heading sectors whose newest frame the objects message carries, scaled to LH x LW (`looks`); 0: none
+    looks: int = Field(default=0, ge=0, le=36)
+    look_size: tuple[int, int] = (120, 160)  # LH, LW
 
 
 class MapperStage(Stage):
@@ -61,11 +66,17 @@ class MapperStage(Stage):
 
     @classmethod
     def dims(cls, params: BaseModel) -> dict[str, int]:
-        return {"V": params.best_views} if params.best_views else {}
+        d = {"V": params.best_views} if params.best_views else {}
+        if params.looks:
+            d |= {"L": params.looks, "LH": params.look_size[0], "LW": params.look_size[1]}
+        return d
 
     @classmethod
     def ports(cls, params: BaseModel) -> tuple[dict[str, Port], dict[str, Port]]:
-        writes = {**cls.writes, "objects": m.OBJECTS.requiring("views")} if params.best_views else cls.writes
+        objects = m.OBJECTS
+        for group, on in (("views", params.best_views), ("looks", params.looks)):
+            objects = objects.requiring(group) if on else objects
+        writes = {**cls.writes, "objects": objects}
         if params.fold == "detections":  # the frame comes with its detections
             return {"obs": m.OBS.only("depth", "pose", "rgb").optional(), "detections": m.DETECTIONS}, writes
         return cls.reads, writes
@@ -85,6 +96,9 @@ class MapperStage(Stage):
         if ctx.carries("objects", "views"):
             self.views = np.zeros((ctx.dims["V"], ctx.dims["H"], ctx.dims["W"], 3), np.uint8)
         self.view_rows: list[int | None] = [None] * (0 if self.views is None else len(self.views))
+        self.looks: SectorLooks | None = None
+        if ctx.carries("objects", "looks"):
+            self.looks = SectorLooks(ctx.dims["L"], ctx.dims["LH"], ctx.dims["LW"])
 
     def _reset(self, index: int, episode: str, pose: np.ndarray, cam: m.CameraMeta) -> None:
         """Empty maps centred on the episode's first pose (as VLFM's: the start is the map centre)."""
@@ -97,7 +111,10 @@ class MapperStage(Stage):
         self.target_labels: list[str] = []
         self.off_map = False
         self.track = PathTrack()
+        self.last_look = -1
         self.keeper.clear()
+        if self.looks is not None:
+            self.looks.clear()
 
     def step(self, inputs: Inputs) -> Outputs | None:
         dets = inputs.get("detections")  # an optional port unless fold is detections
@@ -112,8 +129,13 @@ class MapperStage(Stage):
             self._reset(meta.index, meta.episode, pose, cam)
         self.track.add(pose)
         obs = inputs.get("obs")
-        if self.views is not None and obs is not None and "rgb" in obs.arrays and obs.meta.index == self.episode:
-            self.keeper.add(obs.frame_id, obs.arrays["rgb"])
+        if obs is not None and "rgb" in obs.arrays and obs.meta.index == self.episode:
+            if self.views is not None:
+                self.keeper.add(obs.frame_id, obs.arrays["rgb"])
+            if self.looks is not None and obs.frame_id != self.last_look:
+                self.last_look = obs.frame_id
+                self.looks.add(obs.frame_id, obs.arrays["rgb"], obs.arrays["pose"], obs.meta.camera.hfov_deg,
+                               obs.meta.camera.height + obs.meta.camera.floor_y)
         try:
             self.map.update(np.asarray(frame.arrays["depth"]), pose, cam.hfov_deg, cam.height, cam.min_depth,
                             cam.max_depth, cam.floor_y)
@@ -139,13 +161,17 @@ class MapperStage(Stage):
             lengths.append(round(f.length_px / cfg.px_per_m, 2))
         tag = {"index": meta.index, "episode": meta.episode}
         objects = self._objects_meta(pose)
+        arrays = {} if self.views is None else {"views": self.views}
+        if self.looks is not None:
+            arrays["looks"] = self.looks.buf
+            objects["looks"] = self.looks.looks()
         return {
             "map": Out({"obstacles": self.map.obstacles, "explored": self.map.explored,
                         "navigable": self.map.navigable},
                        m.MapMeta(**tag, origin_xz=cfg.origin_xz, px_per_m=cfg.px_per_m, step=step)),
             "frontiers": Out({"waypoints": wp}, m.FrontiersMeta(**tag, n=len(lengths), lengths_m=lengths,
                                                                 total=len(fronts))),
-            "objects": Out({} if self.views is None else {"views": self.views},
+            "objects": Out(arrays,
                            m.ObjectsMeta(**tag, **objects, target_labels=self.target_labels,
                                          vocabulary=self.vocabulary)),
         }

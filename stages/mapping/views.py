@@ -7,6 +7,9 @@ is named, at most `max_kept` of them (the first named, i.e. the caller's priorit
 that was not among the recent ones when its detection came in (the detector lagged more than
 `recent` frames) is never kept: that object's view is then not carried (`row` -1) until a later
 best view is.
+
+`SectorLooks` keeps, per heading sector, the newest frame scaled down (the `looks` array): the
+views towards the frontiers that the planner's `choose` panels are drawn from.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from __future__ import annotations
 from collections import OrderedDict
 from collections.abc import Sequence
 
+import cv2
 import numpy as np
 
 
@@ -69,3 +73,27 @@ def fill_rows(buf: np.ndarray, rows: list[int | None], frames: Sequence[int], ke
         buf[i] = rgb
         out[i] = f
     return out
+
+
+class SectorLooks:
+    """The newest frame per heading sector (`n` sectors of 360/n deg, by the camera's yaw), scaled down
+    to h x w: what the robot last saw in each direction, for the `choose` panels. Row i is sector i."""
+
+    def __init__(self, n: int, h: int, w: int):
+        self.n, self.h, self.w = n, h, w
+        self.buf = np.zeros((n, h, w, 3), np.uint8)
+        self.meta: list[dict | None] = [None] * n
+
+    def add(self, frame_id: int, rgb: np.ndarray, pose: Sequence[float], hfov_deg: float, camera_y: float) -> None:
+        x, z, yaw, pitch = (float(v) for v in pose[:4])
+        i = int((yaw % (2 * np.pi)) / (2 * np.pi) * self.n) % self.n
+        self.buf[i] = cv2.resize(np.asarray(rgb), (self.w, self.h), interpolation=cv2.INTER_AREA)
+        self.meta[i] = {"frame_id": int(frame_id), "pose": (x, z, yaw, pitch), "hfov_deg": float(hfov_deg),
+                        "camera_y": float(camera_y), "row": i}
+
+    def looks(self) -> list[dict]:
+        return [dict(v) for v in self.meta if v is not None]
+
+    def clear(self) -> None:
+        self.buf[:] = 0
+        self.meta = [None] * self.n

@@ -9,12 +9,14 @@ objects' `vocabulary`), so planner and detector never have to agree on it by han
 
 Pictures (the `vlm_requests` ring declares an `image` array, IH x IW): a verify request carries the
 frame its object was best seen in, from the `objects` message's `views` row the object's
-`best_view.row` names, with the expanded box in red (`pictures.py`); a request without a picture (no
-row for the object, choose, synonyms) carries zeros and `image: null`. Without the array every request
+`best_view.row` names, with the expanded box in red (`pictures.py`); a choose request carries one
+numbered panel per candidate frontier, drawn from the objects message's `looks`; a request without a
+picture (no row for the object, no looks, synonyms) carries zeros and `image: null`. Without the array every request
 is words only.
 
 Per episode it reports what only it knows (the VLM stage reports the calls, errors and latencies):
-`planner_requests` (requests sent, by kind) and `planner_ignored` (answers it could not use, by why:
+`planner_requests` (requests sent, by kind), `planner_pictures` (of them, those that carried a picture,
+by kind) and `planner_ignored` (answers it could not use, by why:
 `choice_stale`, `choice_ignored`, `verdict_ignored`, `synonyms_ignored`).
 
 `per_frame` (the synchronous baselines): one decision per mapper frame (a new `objects` message,
@@ -44,7 +46,7 @@ from pydantic import Field, model_validator
 
 from pipeline.stage import Inputs, Out, Outputs, Received, Stage, StageContext, StageParams
 from stages.common import messages as m
-from stages.planning.pictures import into, verify_picture
+from stages.planning.pictures import choose_picture, into, verify_picture
 from stages.planning.policy import PolicyConfig, Request, RtnavPolicy, View
 from stages.planning.synonyms import VOCABULARIES, VocabularyRanker, vocabulary_of
 
@@ -106,6 +108,7 @@ class PlannerStage(Stage):
         self.records: list[dict] = []  # kept when there is no run folder (unit tests)
         self.episode: int | None = None
         self.sent: Counter[str] = Counter()
+        self.pictures: Counter[str] = Counter()
         self.ignored: Counter[str] = Counter()
         # per_frame
         self.frame_key: tuple[int, int] | None = None  # (episode index, frame id) last decided on
@@ -228,18 +231,23 @@ class PlannerStage(Stage):
                                 deadline_ns=self._deadline_ns(r.deadline_s, view.now_s))
         if self.picture_shape is None:
             return Out({}, meta)
+        if pic is not None:
+            self.pictures[r.kind] += 1
         return Out({"image": self.blank if pic is None else into(self.picture_shape, pic)}, meta)
 
     def _picture(self, r: Request) -> tuple[np.ndarray | None, m.VlmImage | None]:
-        """verify: the object's best view (its row of this step's objects message) with the box in red."""
+        """verify: the object's best view (its row of this step's objects message) with the box in red;
+        choose: a numbered panel per candidate frontier, from the objects message's looks."""
         ob = self.objects_in
+        h, w = self.picture_shape[:2]
+        if r.kind == "choose" and ob is not None and "looks" in ob.arrays and ob.meta.looks and r.points:
+            return choose_picture(r.points, ob.meta.looks, np.asarray(ob.arrays["looks"]), h, w)
         if r.kind != "verify" or r.object_id is None or ob is None or "views" not in ob.arrays:
             return None, None
         o = next((o for o in ob.meta.objects if o.id == r.object_id), None)
         bv = o.best_view if o is not None else None
         if bv is None or not 0 <= bv.row < len(ob.arrays["views"]):
             return None, None
-        h, w = self.picture_shape[:2]
         return verify_picture(np.asarray(ob.arrays["views"][bv.row]), bv.box, bv.frame_id, h, w)
 
     def _deadline_ns(self, deadline_s: float, now_s: float) -> int:
@@ -259,8 +267,9 @@ class PlannerStage(Stage):
             loop = ({"planner_frames": self.frames, "planner_frame_mismatches": self.mismatches,
                      "planner_wait_s": round(self.wait_s, 3)} if self.ctx.params.per_frame else {})
             self.ctx.write_record("episodes", self.episode, {"planner_requests": dict(self.sent),
+                                                             "planner_pictures": dict(self.pictures),
                                                              "planner_ignored": dict(self.ignored), **loop})
-        self.sent, self.ignored = Counter(), Counter()
+        self.sent, self.ignored, self.pictures = Counter(), Counter(), Counter()
         self.frames = self.mismatches = 0
         self.wait_s = 0.0
 

@@ -127,6 +127,11 @@ def verify_image_prompt(target: str, competing: list[str] = ()) -> str:
     return text
 
 
+def frontier_image_prompt(target: str, n: int) -> str:
+    """`PAPER_FRONTIER` for a picture of `n` numbered panels (one per candidate direction)."""
+    return PAPER_FRONTIER.format(target=_name(target), n=n)
+
+
 def frontier_prompt(target: str, candidate: str, text: str = "", style: str = "instruct") -> str:
     """One frontier judged on its own (yes/no): the choice is the best-scored candidate, so any number
     of candidates works and the answer is not one digit token (the reference's cap at 9)."""

@@ -6,6 +6,10 @@ The yes/no rule (`p_yes_from_top`, the one both model backends use): the first t
 when yes and no together hold more than half of its probability and the most probable token is a
 yes or a no; then p_yes = P(yes) / (P(yes) + P(no)). Anything else (a refusal, "It", an empty list
 of alternatives) is malformed.
+
+The number rule (`choice_from_number_top`, a `choose` shown as numbered panels with the paper's
+prompt): the same, with the numbers 1..n in place of yes and no: they must hold the majority and
+the most probable token be one of them; `probs` are their probabilities normalised.
 """
 
 from __future__ import annotations
@@ -63,6 +67,28 @@ def p_yes_from_top(top: Iterable[tuple[str, float]]) -> float:
         raise VlmFailure("malformed", f"yes and no hold {yes + no:.3g} of the first token's probability, not the "
                                       f"majority (P(yes)={yes:.3g}, P(no)={no:.3g})")
     return yes / (yes + no)
+
+
+def choice_from_number_top(top: Iterable[tuple[str, float]], n: int) -> tuple[int, list[float]]:
+    """(index of the chosen candidate, a probability per candidate) from the first token's alternatives,
+    each candidate named by its number 1..n; malformed unless the numbers hold the majority and the
+    most probable token is one of them."""
+    pairs = _probabilities(top)
+    if not pairs:
+        raise VlmFailure("malformed", "no first-token alternatives to read a number from")
+    words = [str(k) for k in range(1, n + 1)]
+    mass = [sum(p for t, p in pairs if answer_word(t) == w) for w in words]
+    others = [(t, p) for t, p in pairs if answer_word(t) not in words]
+    best, best_p = max(others, key=lambda tp: tp[1], default=("", 0.0))
+    top_number = max((p for t, p in pairs if answer_word(t) in words), default=0.0)
+    if not top_number > best_p:
+        raise VlmFailure("malformed", f"the first token is {best!r} (p {best_p:.3g}), not a number 1-{n}")
+    if not sum(mass) > MAJORITY:
+        raise VlmFailure("malformed", f"the numbers 1-{n} hold {sum(mass):.3g} of the first token's probability, "
+                                      "not the majority")
+    total = sum(mass)
+    probs = [m / total for m in mass]
+    return int(np.argmax(probs)), probs
 
 
 def top_from_logits(logits: np.ndarray, yes_ids: Sequence[int], no_ids: Sequence[int],

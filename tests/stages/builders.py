@@ -71,13 +71,28 @@ def candidate(oid: int = 7, label: str = "couch", box=(100.0, 80.0, 180.0, 150.0
                        best_view=m.BestView(frame_id=frame_id, box=box, score=0.7, row=row))
 
 
-def objects_with_views(objs: list[m.MapObject], views: np.ndarray, target_labels=("couch",)) -> Received:
-    return received({"views": views}, m.ObjectsMeta(index=0, episode="e", objects=objs, total=len(objs),
-                                                    target_labels=list(target_labels), vocabulary="coco"))
+LOOK_H, LOOK_W = 60, 80
+
+
+def objects_with_views(objs: list[m.MapObject], views: np.ndarray, target_labels=("couch",),
+                       looks: list[m.Look] = (), looks_rgb: np.ndarray | None = None) -> Received:
+    if looks_rgb is None:
+        looks_rgb = np.zeros((4, LOOK_H, LOOK_W, 3), np.uint8)
+    return received({"views": views, "looks": looks_rgb},
+                    m.ObjectsMeta(index=0, episode="e", objects=objs, total=len(objs), looks=list(looks),
+                                  target_labels=list(target_labels), vocabulary="coco"))
+
+
+def look(row: int, frame_id: int, x: float = 0.0, z: float = 0.0, yaw: float = 0.0) -> m.Look:
+    """A look from (x, z) facing `yaw`, level, the camera 0.88 m up with a 79 deg FoV."""
+    return m.Look(frame_id=frame_id, pose=(x, z, yaw, 0.0), hfov_deg=79.0, camera_y=0.88, row=row)
 
 
 def planner_with_pictures(ih: int = 240, iw: int = 320, h: int = 240, w: int = 320, v: int = 2) -> Stage:
-    """The planner with a request ring that carries ih x iw pictures and objects that carry v views of h x w."""
+    """The planner with a request ring that carries ih x iw pictures and objects that carry v views of
+    h x w and 4 looks of LOOK_H x LOOK_W."""
     return with_arrays(PlannerStage, {"vlm_requests": {"image": ("uint8", (ih, iw, 3))},
-                                      "objects": {"views": ("uint8", (v, h, w, 3))}},
-                       dims={"F": 8, "IH": ih, "IW": iw, "V": v, "H": h, "W": w})
+                                      "objects": {"views": ("uint8", (v, h, w, 3)),
+                                                  "looks": ("uint8", (4, LOOK_H, LOOK_W, 3))}},
+                       dims={"F": 8, "IH": ih, "IW": iw, "V": v, "H": h, "W": w, "L": 4, "LH": LOOK_H,
+                             "LW": LOOK_W})

@@ -109,6 +109,10 @@ class ModelBackend(Backend):
     def generate(self, prompt: str, job: Job, max_tokens: int) -> str:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def number(self, prompt: str, job: Job, n: int) -> tuple[int, list[float]]:  # pragma: no cover - abstract
+        """A backend that `sees_images`: the chosen number's index and a probability per number 1..n."""
+        raise NotImplementedError
+
     def answer(self, job: Job) -> Result:
         r = job.request
         style = self.cfg.prompt_style
@@ -121,6 +125,10 @@ class ModelBackend(Backend):
         if r.kind == "choose":
             if not r.candidates:
                 raise VlmFailure("refused", f"choose request {r.id} has no candidates")
+            if job.image is not None and self.sees_images:  # one numbered panel per candidate: one question
+                choice, probs = self.number(prompts.frontier_image_prompt(r.target, len(r.candidates)), job,
+                                            len(r.candidates))
+                return Result(choice=choice, probs=probs)
             scores = []
             for cand in r.candidates:  # one yes/no per candidate: any number of them, no digit tokens
                 job.check()

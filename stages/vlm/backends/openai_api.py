@@ -25,7 +25,7 @@ from pydantic import Field
 
 from stages.vlm.backends.base import Job, ModelBackend, ModelConfig
 from stages.vlm.errors import VlmFailure
-from stages.vlm.scoring import p_yes_from_top, top_pairs
+from stages.vlm.scoring import choice_from_number_top, p_yes_from_top, top_pairs
 
 
 class OpenAIConfig(ModelConfig):
@@ -81,6 +81,10 @@ class OpenAIBackend(ModelBackend):
     def p_yes(self, prompt: str, job: Job) -> float:
         resp = self._call(prompt, job, max_tokens=1, logprobs=True)
         return p_yes_from_top(first_token_top(resp))
+
+    def number(self, prompt: str, job: Job, n: int) -> tuple[int, list[float]]:
+        resp = self._call(prompt, job, max_tokens=1, logprobs=True)
+        return choice_from_number_top(first_token_top(resp), n)
 
     def generate(self, prompt: str, job: Job, max_tokens: int) -> str:
         resp = self._call(prompt, job, max_tokens=max_tokens, logprobs=False)

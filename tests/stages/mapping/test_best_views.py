@@ -91,3 +91,19 @@ def test_the_objects_message_carries_the_best_view_frame_of_each_candidate() -> 
     out = s.step({"obs": obs(5, noise_frame(H, W, seed=5)), "detections": detections(9, 0.99)})
     (obj,) = out["objects"].meta.objects
     assert (obj.best_view.frame_id, obj.best_view.row) == (9, -1) and not out["objects"].arrays["views"].any()
+
+
+def test_the_objects_message_carries_the_newest_frame_of_each_heading_sector() -> None:
+    s = MapperStage.for_test(MapperParams(looks=4, look_size=(30, 40)), {"H": H, "W": W, "K": K, "S": S, "F": F},
+                             meta_max=8192)
+    frames = {f: np.full((H, W, 3), 10 * f, np.uint8) for f in range(1, 4)}
+    for f, yaw in ((1, 0.1), (2, np.pi / 2 + 0.1), (3, 0.2)):  # frame 3 faces where frame 1 did
+        o = obs(f, frames[f])
+        o.arrays["pose"][2] = yaw
+        out = s.step({"obs": o, "detections": None})
+    CellLayout.of(s.ctx.writes["objects"]).check_arrays(out["objects"].arrays, "objects")
+    looks = {lk.row: lk for lk in out["objects"].meta.looks}
+    assert sorted(looks) == [0, 1] and (looks[0].frame_id, looks[1].frame_id) == (3, 2)
+    assert looks[1].pose[2] == np.pi / 2 + 0.1 and looks[0].hfov_deg == CAMERA.hfov_deg
+    arr = out["objects"].arrays["looks"]
+    assert arr.shape == (4, 30, 40, 3) and (arr[0] == 30).all() and (arr[1] == 20).all() and not arr[2:].any()

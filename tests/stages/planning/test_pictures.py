@@ -5,12 +5,31 @@ verify request that carries it, with the competing labels."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from pipeline.stage import received
 from stages.common import messages as m
-from stages.planning.pictures import EXPAND_FRACTION, EXPAND_MIN_PX, LINE_PX, expand_box, verify_picture
+from stages.common.robot import heading_to
+from stages.planning.pictures import (
+    EXPAND_FRACTION,
+    EXPAND_MIN_PX,
+    LINE_PX,
+    expand_box,
+    look_towards,
+    project,
+    verify_picture,
+)
 from stages.planning.stage import PlannerStage
-from tests.stages.builders import candidate, noise_frame, objects_with_views, planner_with_pictures, state
+from tests.stages.builders import (
+    LOOK_H,
+    LOOK_W,
+    candidate,
+    look,
+    noise_frame,
+    objects_with_views,
+    planner_with_pictures,
+    state,
+)
 
 RED = np.array([255, 0, 0], np.uint8)
 
@@ -82,3 +101,48 @@ def test_without_a_view_row_or_a_picture_array_a_request_is_words_only() -> None
                       "objects": received({}, objects_with_views([candidate()], views).meta)})
     (req,) = out["vlm_requests"]
     assert req.meta.image is None and req.arrays == {}
+
+
+def test_a_floor_point_projects_where_the_camera_sees_it() -> None:
+    lk = look(0, 1)  # at the origin facing -z, level, 0.88 m up
+    u, v = project((0.0, -2.0), lk, 80, 60)
+    f = 40 / np.tan(np.radians(79.0) / 2)
+    assert u == pytest.approx(39.5) and v == pytest.approx(30 + f * 0.88 / 2 - 0.5)
+    assert project((-1.0, -2.0), lk, 80, 60)[0] < 39.5  # to the left
+    assert project((0.0, 2.0), lk, 80, 60) is None  # behind
+
+
+def test_each_frontier_gets_the_newest_look_that_sees_it() -> None:
+    east = heading_to(1.0, 0.0)
+    looks = [look(0, 5), look(1, 9, yaw=east), look(2, 7)]
+    assert look_towards((0.0, -3.0), looks)[0].frame_id == 7
+    assert look_towards((3.0, 0.2), looks)[0].frame_id == 9
+    lk, off = look_towards((-3.0, 0.0), looks[:1])  # nothing faces west: the nearest, and the side it lies on
+    assert lk.frame_id == 5 and off > 0
+
+
+def test_a_choose_request_carries_one_numbered_panel_per_frontier() -> None:
+    planner = planner_with_pictures()
+    looks_rgb = np.zeros((4, LOOK_H, LOOK_W, 3), np.uint8)
+    looks_rgb[0] = (0, 0, 200)  # facing -z: blue
+    looks_rgb[1] = (0, 200, 0)  # facing +x: green
+    looks = [look(0, 3), look(1, 4, yaw=heading_to(1.0, 0.0))]
+    ob = objects_with_views([], np.zeros((2, 240, 320, 3), np.uint8), looks=looks, looks_rgb=looks_rgb)
+    for step in range(14):  # the start spin, turned by hand: 30 deg a state
+        st = state(step, pose=(0.0, 0.0, np.radians(30) * step, 0.0))
+        planner.step({"state": st, "frontiers": None, "objects": ob, "nav_status": None, "vlm_answers": []})
+    fr = received({"waypoints": np.array([[0.0, -2.0], [3.0, 0.0]] + [[0.0, 0.0]] * 6)},
+                  m.FrontiersMeta(index=0, episode="e", n=2, lengths_m=[1.0, 1.0], total=2))
+    out = planner.step({"state": state(20), "frontiers": fr, "objects": ob, "nav_status": None, "vlm_answers": []})
+    (req,) = out["vlm_requests"]
+    r: m.VlmRequestMeta = req.meta
+    assert r.kind == "choose" and r.image is not None and r.image.panels == len(r.points) == 2
+    pic = req.arrays["image"][: r.image.h, : r.image.w]
+    assert r.image.w == 2 * r.image.h * 4 // 3  # two 4:3 panels side by side, fitted to 320 x 240
+    panels = [pic[:, : r.image.w // 2], pic[:, r.image.w // 2:]]
+    for p, pt in zip(panels, r.points, strict=True):
+        red = (p == RED).all(axis=-1)
+        assert red.sum() > 50  # the line, the arrow and the number
+        colour = 2 if pt[1] < -1 else 1  # the frontier ahead is seen blue (look 0), the one east green (look 1)
+        rest = p[~red]
+        assert (rest[:, colour] == 200).mean() > 0.8

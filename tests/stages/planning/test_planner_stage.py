@@ -72,7 +72,8 @@ def test_the_episode_figures_are_the_planners_own() -> None:
     planner.step(inputs(2, answers=[received({}, answer)]))  # an answer to nothing asked: dropped, not counted
     planner.teardown()
     ((table, row),) = planner.ctx.rows
-    assert table == "episodes" and row == {"key": 0, "planner_requests": {}, "planner_ignored": {}}
+    assert table == "episodes" and row == {"key": 0, "planner_requests": {}, "planner_pictures": {},
+                                           "planner_ignored": {}}
 
 
 def test_a_synonyms_proposal_waits_for_the_detectors_vocabulary() -> None:

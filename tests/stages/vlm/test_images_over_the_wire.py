@@ -1,8 +1,9 @@
 """What goes over the wire when a verify request carries its picture: the planner's request, as the
 VLM stage reads it off the ring, sent by the `openai` backend to a scripted OpenAI-compatible server
 on 127.0.0.1 (helpers.FakeOpenAI): the paper's verify prompt with the competing labels, then the
-picture as a PNG data URL that decodes to the candidate's best view with its expanded red box. The
-text-only paths (`completions`, the `local` model, the `oracle` stand-in) get the words alone."""
+picture as a PNG data URL that decodes to the candidate's best view with its expanded red box; a
+choose as its numbered panels with the paper's frontier prompt, answered by a number. The text-only
+paths (`completions`, the `local` model, the `oracle` stand-in) get the words alone."""
 
 from __future__ import annotations
 
@@ -15,13 +16,24 @@ import numpy as np
 import pytest
 
 from pipeline.stage import received
-from stages.planning.pictures import LINE_PX, expand_box
+from stages.common import messages as m
+from stages.common.robot import heading_to
+from stages.planning.pictures import LINE_PX, choose_picture, expand_box, into
 from stages.vlm import prompts
 from stages.vlm.backends.base import Job, ModelBackend, ModelConfig
 from stages.vlm.backends.local import LocalBackend
 from stages.vlm.backends.oracle import OracleBackend
 from stages.vlm.stage import VlmStage
-from tests.stages.builders import candidate, noise_frame, objects_with_views, planner_with_pictures, state
+from tests.stages.builders import (
+    LOOK_H,
+    LOOK_W,
+    candidate,
+    look,
+    noise_frame,
+    objects_with_views,
+    planner_with_pictures,
+    state,
+)
 from tests.stages.vlm.helpers import FakeOpenAI, chat_reply
 
 RED = np.array([255, 0, 0], np.uint8)
@@ -107,3 +119,22 @@ def test_text_only_backends_get_the_words_and_ignore_the_picture() -> None:
     b.answer(Job(r.meta, 0, image=r.arrays["image"]))
     ((prompt, had_image),) = b.prompts
     assert had_image and prompt == prompts.verify_prompt("couch", r.meta.candidates[0], r.meta.text)
+
+
+def test_a_choose_goes_as_its_numbered_panels_with_the_papers_prompt(fake: FakeOpenAI) -> None:
+    fake.replies = [chat_reply({" 2": 0.7, " 1": 0.2, " 3": 0.05})]
+    rgb = np.stack([noise_frame(LOOK_H, LOOK_W, seed=s) for s in range(4)])
+    points = [(0.0, -2.0), (2.0, -2.0), (-3.0, 0.0)]
+    pic, im = choose_picture(points, [look(0, 1), look(1, 2, yaw=heading_to(1.0, 0.0))], rgb, 240, 320)
+    meta = m.VlmRequestMeta(id=3, kind="choose", index=0, target="toilet", candidates=["a", "b", "c"],
+                            points=points, image=im, deadline_ns=time.monotonic_ns() + int(10e9))
+    stage = VlmStage.for_test({"backend": {"name": "openai", "base_url": fake.base_url, "model": "m"}})
+    a = ask(stage, received({"image": into((240, 320, 3), pic)}, meta))
+    stage.teardown()
+    assert a.error is None and a.choice == 1 and a.probs == pytest.approx([0.2 / 0.95, 0.7 / 0.95, 0.05 / 0.95])
+    (body,) = fake.received  # one question for every candidate, not one each
+    text, image = body["messages"][0]["content"]
+    assert text["text"] == prompts.frontier_image_prompt("toilet", 3) and "between 1-3" in text["text"]
+    data = image["image_url"]["url"].split(",", 1)[1]
+    sent = cv2.imdecode(np.frombuffer(base64.b64decode(data), np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+    assert np.array_equal(sent, pic)

@@ -9,6 +9,7 @@ import pytest
 
 from stages.vlm.errors import VlmFailure
 from stages.vlm.scoring import (
+    choice_from_number_top,
     choice_from_scores,
     p_yes_from_top,
     parse_alias_list,
@@ -124,3 +125,15 @@ def test_malformed_alias_lists(text) -> None:
     with pytest.raises(VlmFailure) as e:
         parse_alias_list(text, "couch")
     assert e.value.kind == "malformed"
+
+
+def test_a_number_answers_a_choice_only_when_the_numbers_hold_the_majority_and_the_top() -> None:
+    choice, probs = choice_from_number_top(top((" 2", 0.6), ("1", 0.2), ("3", 0.1), (" The", 0.05)), 3)
+    assert choice == 1 and probs == pytest.approx([2 / 9, 6 / 9, 1 / 9])
+    for bad in (top(("Sorry", 0.6), ("1", 0.3)),  # a refusal on top
+                top(("1", 0.3), ("2", 0.15), ("I", 0.2), ("The", 0.2)),  # numbers on top, not the majority
+                top(("4", 0.9), ("1", 0.05)),  # a number that names no candidate
+                []):
+        with pytest.raises(VlmFailure) as e:
+            choice_from_number_top(bad, 3)
+        assert e.value.kind == "malformed"
