@@ -160,11 +160,12 @@ class MapperStage(Stage):
             wp[i] = f.waypoint_xz if f.waypoint_xz is not None else cfg.px_to_world(*f.waypoint_px)
             lengths.append(round(f.length_px / cfg.px_per_m, 2))
         tag = {"index": meta.index, "episode": meta.episode}
-        objects = self._objects_meta(pose)
+        looks = self.looks.looks() if self.looks is not None else []
+        objects = self._objects_meta(pose, reserve=len(msgpack.packb(looks)) if looks else 0)
         arrays = {} if self.views is None else {"views": self.views}
         if self.looks is not None:
             arrays["looks"] = self.looks.buf
-            objects["looks"] = self.looks.looks()
+            objects["looks"] = looks
         return {
             "map": Out({"obstacles": self.map.obstacles, "explored": self.map.explored,
                         "navigable": self.map.navigable},
@@ -176,11 +177,11 @@ class MapperStage(Stage):
                                          vocabulary=self.vocabulary)),
         }
 
-    def _objects_meta(self, pose: np.ndarray) -> dict:
+    def _objects_meta(self, pose: np.ndarray, reserve: int = 0) -> dict:
         """The graph, confirmed and best-scored objects first, cut to what the channel holds."""
         objs = sorted(self.graph.to_message(agent_xz=(pose[0], pose[1])),
                       key=lambda o: (not o["confirmed"], o["blacklisted"], -o["score"]))
-        limit = self.ctx.writes["objects"].meta_max - 256
+        limit = self.ctx.writes["objects"].meta_max - 256 - reserve  # reserve: the looks' bytes
         n = len(objs)
         while n and len(msgpack.packb(objs[:n])) > limit:
             n = n * 3 // 4
@@ -192,7 +193,8 @@ class MapperStage(Stage):
         """Keep the best-view frames (the candidates' first), and carry the first V candidates' in `views`."""
         targets = set(self.target_labels)
         cands = [o for o in objs if o["label"] in targets and not o["blacklisted"] and o["best_view"]]
-        others = [o for o in objs if o["best_view"] and o not in cands]
+        chosen = {o["id"] for o in cands}
+        others = [o for o in objs if o["best_view"] and o["id"] not in chosen]
         self.keeper.retain([o["best_view"]["frame_id"] for o in cands + others])
         carried = [o for o in cands if self.keeper.get(o["best_view"]["frame_id"]) is not None][: len(self.views)]
         self.view_rows = fill_rows(self.views, self.view_rows, [o["best_view"]["frame_id"] for o in carried],

@@ -26,6 +26,8 @@ from stages.vlm import prompts
 from stages.vlm.errors import Cancelled, VlmFailure
 from stages.vlm.scoring import choice_from_scores, parse_alias_list
 
+MAX_NUMBERED = 9  # a choose shown as numbered panels is answered by one digit: more candidates go as words
+
 
 @dataclass
 class Job:
@@ -125,7 +127,8 @@ class ModelBackend(Backend):
         if r.kind == "choose":
             if not r.candidates:
                 raise VlmFailure("refused", f"choose request {r.id} has no candidates")
-            if job.image is not None and self.sees_images:  # one numbered panel per candidate: one question
+            if job.image is not None and self.sees_images and len(r.candidates) <= MAX_NUMBERED:
+                # one numbered panel per candidate: one question, answered by one digit token
                 choice, probs = self.number(prompts.frontier_image_prompt(r.target, len(r.candidates)), job,
                                             len(r.candidates))
                 return Result(choice=choice, probs=probs)

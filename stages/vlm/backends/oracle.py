@@ -1,6 +1,6 @@
 """The `oracle` backend: a STAND-IN for a large VLM on a GPU, answering from the simulator's
 privileged ground truth (`truth` channel) with a set accuracy and an emulated latency. It never
-looks at the request's words, only at the candidates' world points; use it to measure the agent's
+looks at the request's words or its picture, only at the candidates' world points; use it to measure the agent's
 own logic (the ceiling), never as the agent's perception.
 
 - verify: yes when the candidate's point is within `truth.radius_m` of a goal object; the answer
