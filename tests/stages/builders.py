@@ -11,7 +11,9 @@ import numpy as np
 
 from pipeline.ports import Port
 from pipeline.stage import Inputs, Out, Outputs, Received, Stage, StageContext, received
+from shm.layout import ArraySpec, MessageSpec
 from stages.common import messages as m
+from stages.planning.stage import PlannerStage
 
 CAMERA = m.CameraMeta(hfov_deg=79.0, height=0.88, min_depth=0.5, max_depth=5.0, floor_y=0.0)
 LIMITS = m.LimitsMeta(v_max=0.25, w_max=0.52, radius=0.18)
@@ -99,3 +101,61 @@ def record_graph_doc() -> dict:
                                    "writes": ["goal", "path"]},
                        "collect": {"impl": "tests.stages.builders:Collect", "rate_hz": 30, "budget_ms": 10,
                                    "reads": RECORDED}}}
+
+
+def with_arrays(stage_cls: type[Stage], arrays: dict[str, dict[str, tuple[str, tuple[int, ...]]]],
+                params: dict | None = None, dims: dict[str, int] | None = None, **kw) -> Stage:
+    """`stage_cls.for_test(...)` whose channels also hold the optional `arrays` given per port (name ->
+    (dtype, shape)), as a graph that declares them would: set up after they are added."""
+    ctx = StageContext.for_test(stage_cls, params, dims, **kw)
+    for port, extra in arrays.items():
+        specs = ctx.reads if port in ctx.reads else ctx.writes
+        old = specs[port]
+        added = (ArraySpec(n, np.dtype(d).str, tuple(s)) for n, (d, s) in extra.items())
+        specs[port] = MessageSpec((*old.arrays, *added), meta_max=old.meta_max)
+    stage = stage_cls()
+    stage.ctx = ctx
+    stage.setup(ctx)
+    return stage
+
+
+def noise_frame(h: int = 240, w: int = 320, seed: int = 0) -> np.ndarray:
+    """An RGB frame of random pixels, never pure red (green and blue never 0): a copy or crop of it checks exactly."""
+    rgb = np.random.default_rng(seed).integers(0, 256, (h, w, 3), dtype=np.uint8)
+    rgb[..., 1:] |= 1
+    return rgb
+
+
+def candidate(oid: int = 7, label: str = "couch", box=(100.0, 80.0, 180.0, 150.0), frame_id: int = 42, row: int = 0,
+              other_labels: tuple[str, ...] = ("bed",), x: float = 0.0, z: float = -3.0) -> m.MapObject:
+    """A confirmed candidate object whose best view is row `row` of the objects message's `views`."""
+    return m.MapObject(id=oid, label=label, score=0.7, centroid=(x, 0.5, z), n_views=3, confirmed=True,
+                       blacklisted=False, provisional=False, goal=(x, z), other_labels=list(other_labels),
+                       best_view=m.BestView(frame_id=frame_id, box=box, score=0.7, row=row))
+
+
+LOOK_H, LOOK_W = 60, 80
+
+
+def objects_with_views(objs: list[m.MapObject], views: np.ndarray, target_labels=("couch",),
+                       looks: list[m.Look] = (), looks_rgb: np.ndarray | None = None) -> Received:
+    if looks_rgb is None:
+        looks_rgb = np.zeros((4, LOOK_H, LOOK_W, 3), np.uint8)
+    return received({"views": views, "looks": looks_rgb},
+                    m.ObjectsMeta(index=0, episode="e", objects=objs, total=len(objs), looks=list(looks),
+                                  target_labels=list(target_labels), vocabulary="coco"))
+
+
+def look(row: int, frame_id: int, x: float = 0.0, z: float = 0.0, yaw: float = 0.0) -> m.Look:
+    """A look from (x, z) facing `yaw`, level, the camera 0.88 m up with a 79 deg FoV."""
+    return m.Look(frame_id=frame_id, pose=(x, z, yaw, 0.0), hfov_deg=79.0, camera_y=0.88, row=row)
+
+
+def planner_with_pictures(ih: int = 240, iw: int = 320, h: int = 240, w: int = 320, v: int = 2) -> Stage:
+    """The planner with a request ring that carries ih x iw pictures and objects that carry v views of
+    h x w and 4 looks of LOOK_H x LOOK_W."""
+    return with_arrays(PlannerStage, {"vlm_requests": {"image": ("uint8", (ih, iw, 3))},
+                                      "objects": {"views": ("uint8", (v, h, w, 3)),
+                                                  "looks": ("uint8", (4, LOOK_H, LOOK_W, 3))}},
+                       dims={"F": 8, "IH": ih, "IW": iw, "V": v, "H": h, "W": w, "L": 4, "LH": LOOK_H,
+                             "LW": LOOK_W})

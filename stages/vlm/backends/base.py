@@ -26,6 +26,8 @@ from stages.vlm import prompts
 from stages.vlm.errors import Cancelled, VlmFailure
 from stages.vlm.scoring import choice_from_scores, parse_alias_list
 
+MAX_NUMBERED = 9  # a choose shown as numbered panels is answered by one digit: more candidates go as words
+
 
 @dataclass
 class Job:
@@ -35,7 +37,7 @@ class Job:
     request: VlmRequestMeta
     stamp_ns: int
     truth: TruthMeta | None = None
-    image: np.ndarray | None = None  # RGB uint8; the request ring carries none today
+    image: np.ndarray | None = None  # the request's picture (RGB uint8), when it carries one
     cancelled: threading.Event = field(default_factory=threading.Event)
     now_ns: Callable[[], int] = time.monotonic_ns  # the run's clock (lockstep: the request's virtual start)
 
@@ -88,6 +90,7 @@ class Backend:
     inline = False  # True: cheap, answered in the stage's own step (the oracle stand-in)
     concurrency = 1  # jobs in flight at once
     in_process = False  # True: the model lives in this process (close() waits for its running call)
+    sees_images = False  # True: a request's picture is shown to the model (else it gets the words alone)
 
     def answer(self, job: Job) -> Result:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -108,16 +111,27 @@ class ModelBackend(Backend):
     def generate(self, prompt: str, job: Job, max_tokens: int) -> str:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def number(self, prompt: str, job: Job, n: int) -> tuple[int, list[float]]:  # pragma: no cover - abstract
+        """A backend that `sees_images`: the chosen number's index and a probability per number 1..n."""
+        raise NotImplementedError
+
     def answer(self, job: Job) -> Result:
         r = job.request
         style = self.cfg.prompt_style
         if r.kind == "verify":
             if not r.candidates:
                 raise VlmFailure("refused", f"verify request {r.id} has no candidate to verify")
+            if job.image is not None and self.sees_images:
+                return Result(p_yes=self.p_yes(prompts.verify_image_prompt(r.target, r.competing), job))
             return Result(p_yes=self.p_yes(prompts.verify_prompt(r.target, r.candidates[0], r.text, style), job))
         if r.kind == "choose":
             if not r.candidates:
                 raise VlmFailure("refused", f"choose request {r.id} has no candidates")
+            if job.image is not None and self.sees_images and len(r.candidates) <= MAX_NUMBERED:
+                # one numbered panel per candidate: one question, answered by one digit token
+                choice, probs = self.number(prompts.frontier_image_prompt(r.target, len(r.candidates)), job,
+                                            len(r.candidates))
+                return Result(choice=choice, probs=probs)
             scores = []
             for cand in r.candidates:  # one yes/no per candidate: any number of them, no digit tokens
                 job.check()
