@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import msgpack
 import numpy as np
 
 from shm import ArraySpec, MessageSpec
+from shm.cell import Message
 
 SCHEMA_NAME = "rtnav.Message"
 SCHEMA_ENCODING = "rtnav.layout+json"
@@ -47,18 +48,6 @@ class Layout:
     def arrays_decl(self) -> dict[str, dict[str, Any]]:
         """The arrays as a graph file declares them (`{name: {dtype, shape}}`)."""
         return {a.name: {"dtype": np.dtype(a.dtype).name, "shape": list(a.shape)} for a in self.arrays}
-
-
-@dataclass
-class RawMessage:
-    """One pipeline message as it was published."""
-
-    seq: int
-    write_ns: int
-    sim_time: float
-    frame_id: int
-    meta: Any
-    arrays: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def topic_of(channel: str) -> str:
@@ -110,7 +99,7 @@ def _unpack(chunk: bytes, a: ArraySpec) -> np.ndarray:
     return np.frombuffer(chunk, dt).reshape(a.shape)
 
 
-def decode(data: bytes, layout: tuple[ArraySpec, ...]) -> RawMessage:
+def decode(data: bytes, layout: tuple[ArraySpec, ...]) -> Message:
     try:
         version, seq, write_ns, sim_time, frame_id, blob, chunks = msgpack.unpackb(data, raw=False)
     except (ValueError, TypeError, msgpack.UnpackException) as exc:
@@ -120,4 +109,4 @@ def decode(data: bytes, layout: tuple[ArraySpec, ...]) -> RawMessage:
                              f"{VERSION} with {len(layout)}")
     arrays = {a.name: _unpack(chunk, a) for a, chunk in zip(layout, chunks, strict=True)}
     meta = None if blob is None else msgpack.unpackb(blob, raw=False)
-    return RawMessage(seq, write_ns, sim_time, frame_id, meta, arrays)
+    return Message(seq, write_ns, sim_time, frame_id, meta, arrays)

@@ -9,6 +9,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from pipeline.errors import UserError
+from shm.cell import Message
 from stages.record import raw
 
 
@@ -52,7 +53,7 @@ class Recording:
             raise UserError(f"{path}: holds no pipeline channels (no {raw.SCHEMA_NAME} topics: was it written by "
                             "`run --record`?)")
 
-    def messages(self, channels: list[str] | None = None) -> Iterator[tuple[str, raw.RawMessage]]:
+    def messages(self, channels: list[str] | None = None) -> Iterator[tuple[str, Message]]:
         """(channel, message) of the given channels (default: all), in the order of their stamps."""
         wanted = [raw.topic_of(c) for c in (channels if channels is not None else self.layouts)]
         try:

@@ -26,7 +26,7 @@ from pydantic import BaseModel, Field
 
 from pipeline.ports import Port
 from pipeline.stage import Column, Inputs, Out, Outputs, Stage, StageContext, StageParams
-from stages.record.raw import RawMessage
+from shm.cell import Message
 from stages.record.recording import Recording
 
 COLUMNS = [Column("replay_messages", "replayed", "d"), Column("replay_late_ms_max", "late max ms", ".1f")]
@@ -65,7 +65,7 @@ class Replay(Stage):
 
     def setup(self, ctx: StageContext) -> None:
         self.recording = Recording(ctx.params.path)
-        self.stream: Iterator[tuple[str, RawMessage]] = self.recording.messages(list(ctx.params.channels))
+        self.stream: Iterator[tuple[str, Message]] = self.recording.messages(list(ctx.params.channels))
         self.pending = next(self.stream, None)
         self.factor = ctx.params.factor()
         self.start_ns: int | None = None
@@ -75,7 +75,7 @@ class Replay(Stage):
         self._results_at = 0.0
         self.ended_ns: int | None = None
 
-    def _due_ns(self, m: RawMessage) -> int:
+    def _due_ns(self, m: Message) -> int:
         return self.start_ns + int((m.write_ns - self.first_ns) / self.factor)  # type: ignore[operator]
 
     def step(self, inputs: Inputs) -> Outputs | None:

@@ -18,6 +18,7 @@ from pipeline.graph import Graph, parse_graph
 from pipeline.local import LocalPipeline
 from pipeline.stage import Received, StageContext, received
 from shm import ArraySpec, MessageSpec
+from shm.cell import Message
 from stages.record import raw
 from stages.record.recorder import Recorder
 from stages.record.replay import Replay
@@ -36,7 +37,7 @@ def resolved(doc: dict[str, Any]) -> Graph:
     return resolve_graph(parse_graph(doc, "g.yaml"), "g.yaml")[0]
 
 
-def same(a: Received | raw.RawMessage, b: Received | raw.RawMessage, stamps: bool = True) -> bool:
+def same(a: Received | Message, b: Received | Message, stamps: bool = True) -> bool:
     fields = ("seq", "write_ns", "sim_time", "frame_id", "meta") if stamps else ("sim_time", "frame_id", "meta")
     return all(getattr(a, f) == getattr(b, f) for f in fields) and a.arrays.keys() == b.arrays.keys() and all(
         np.asarray(a.arrays[k]).tobytes() == np.asarray(b.arrays[k]).tobytes() for k in a.arrays)
@@ -59,7 +60,7 @@ def test_the_recording_holds_what_was_published_raw_and_as_foxglove_schemas(reco
         schemas = {ch.topic: (summary.schemas[ch.schema_id].name, summary.schemas[ch.schema_id].encoding,
                               ch.message_encoding) for ch in summary.channels.values()}
         f.seek(0)
-        got: dict[str, list[raw.RawMessage]] = {ch: [] for ch in CHANNELS}
+        got: dict[str, list[Message]] = {ch: [] for ch in CHANNELS}
         layouts = {}
         for schema, ch, msg in make_reader(f).iter_messages(topics=[raw.topic_of(c) for c in CHANNELS]):
             layouts[ch.topic] = raw.parse_layout(schema.data)
