@@ -52,17 +52,19 @@ def _interrupt(signum: int, frame: object) -> None:
 
 
 def latency_models(graph: Graph, impls: dict[str, Resolved], latency_from: str | None) -> dict[str, LatencyModel]:
-    """Each stage's model: its own `latency:`, else the class's `lockstep_latency_ms` (the sim: 0), else with
-    `--latency-from RUN` that run's step times of the stage, else its measured wall time."""
+    """Each stage's model. With `--latency-from RUN`: that run's step times of the stage, for every stage
+    (the graph's models and the sim's 0 included: a replay of what that run measured; a VLM its
+    per-kind fit when the run has one). Otherwise its own `latency:`, else the class's
+    `lockstep_latency_ms` (the sim: 0), else its measured wall time."""
     models = {}
     for name, d in graph.stages.items():
         spec = d.latency
         cls = impls[name].cls
-        if spec is None and cls.lockstep_latency_ms is not None:
+        if latency_from is not None:
+            fit = cls.latency_from_run(Path(latency_from), name) if cls.own_latency else None
+            spec = fit or (spec if cls.own_latency else LatencySpec(empirical=Empirical(run=latency_from)))
+        elif spec is None and cls.lockstep_latency_ms is not None:
             spec = LatencySpec(fixed_ms=cls.lockstep_latency_ms)
-        if spec is None and latency_from is not None:
-            spec = (cls.latency_from_run(Path(latency_from), name) if cls.own_latency
-                    else LatencySpec(empirical=Empirical(run=latency_from)))
         models[name] = LatencyModel(spec, name, graph.seed)
     return models
 

@@ -146,3 +146,16 @@ def test_stage_processes_under_the_coordinator_give_the_single_process_result(tm
                          for e in spans(many, stage)], stage
     logs = sorted(p.name for p in (many / "logs").iterdir())
     assert logs == ["camera.lockstep.log", "detector.lockstep.log", "relay.lockstep.log"]
+
+
+def test_latency_from_a_run_replays_every_stage_the_graphs_models_included(tmp_path: Path) -> None:
+    from pipeline.checks import resolve_graph
+    from pipeline.lockstep_run import latency_models
+
+    (tmp_path / "latencies.json").write_text(json.dumps({"camera": [2.0], "relay": [7.0], "detector": [40.0]}))
+    graph, impls = resolve_graph(parse_graph({**chain(relay_ms=5, detector_ms=10), "clock": "lockstep"}, "<t>"), "<t>")
+    models = latency_models(graph, impls, str(tmp_path))
+    assert {n: m.spec.model_name for n, m in models.items()} == dict.fromkeys(("camera", "relay", "detector"),
+                                                                              "empirical")
+    assert models["detector"].draw_ns(0, 0, 0) == 40 * MS
+    assert latency_models(graph, impls, None)["detector"].draw_ns(0, 0, 0) == 10 * MS
