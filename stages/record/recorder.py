@@ -12,7 +12,6 @@ sequence numbers, counted in the results (`record_dropped_<channel>`), never wai
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Literal
 
@@ -84,7 +83,7 @@ class Recorder(Stage):
                                           m.meta, m.sim_time):
                     self.typed.log(topic, msg, log_time)
             self.messages += 1
-        now = time.monotonic()
+        now = self.ctx.now_ns() / 1e9  # the run's clock: virtual under lockstep
         if now - self._results_at >= RESULTS_EVERY_S:
             self._results_at = now
             self._write_results()
