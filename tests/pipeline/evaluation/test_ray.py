@@ -37,6 +37,7 @@ EVAL = [sys.executable, "-m", "pipeline", "eval", "--agent", "rtnav:real=profile
 CLUSTER = """
 import os, secrets, subprocess, sys, time
 from pathlib import Path
+exec(KILL_SOURCE)
 tmp, out, ref, eval_cmd = Path(sys.argv[1]), sys.argv[2], sys.argv[3], sys.argv[4:]
 subprocess.run(["ip", "link", "set", "lo", "up"], check=True)
 (tmp / "token").write_text(secrets.token_hex(32))
@@ -51,10 +52,52 @@ for _ in range(2):  # one after the other: two starting at once race for the nod
     subprocess.run([ray, "start", "--address=127.0.0.1:6391", "--num-cpus=1", *node], check=True,
                    stdout=subprocess.DEVNULL)
 t1 = time.monotonic()
-done = subprocess.run([*eval_cmd, "--out", out, "--ray", "127.0.0.1:6391"])
-t2 = time.monotonic()
+done = subprocess.Popen([*eval_cmd, "--out", out, "--ray", "127.0.0.1:6391"])
+killed = kill_a_worker_node() if os.environ.get("RTNAV_KILL_WORKER") else None
+t2 = (done.wait(), time.monotonic())[1]
+print(f"killed raylet {killed}" if killed else "", flush=True)
 print(f"ray start {t1 - t0:.1f} s, eval through Ray {t2 - t1:.1f} s, local eval {local.wait()} exit", flush=True)
 sys.exit(done.returncode or local.returncode)
+"""
+
+# With RTNAV_KILL_WORKER: once a task's `pipeline run` runs (its --out in a task's scratch folder), the
+# node under it is killed (its raylet, the task's worker process, the run): the node is lost mid-run,
+# and Ray must run that task again on the other.
+KILL = """
+import signal
+
+
+def _cmdline(pid):
+    try:
+        return open(f"/proc/{pid}/cmdline", "rb").read().split(b"\\0")
+    except OSError:
+        return [b""]
+
+
+def _ppid(pid):
+    try:
+        return int(open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[1])
+    except (OSError, IndexError, ValueError):
+        return 0
+
+
+def kill_a_worker_node(timeout=180.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        for pid in (int(d) for d in os.listdir("/proc") if d.isdigit()):
+            cmd = _cmdline(pid)
+            out = cmd[cmd.index(b"--out") + 1] if b"--out" in cmd[:-1] else b""
+            if b"pipeline" in cmd and b"run" in cmd and b"/rtnav-ray-" in out:
+                chain, up = [], _ppid(pid)  # the task's worker process up to its node's raylet
+                while up > 1 and not _cmdline(up)[0].endswith(b"/raylet"):
+                    chain.append(up)
+                    up = _ppid(up)
+                if up > 1:  # the node, whole: a worker whose raylet alone died still returns its result
+                    for p in (up, *chain, pid):
+                        os.kill(p, signal.SIGKILL)
+                    return up
+        time.sleep(0.2)
+    return None
 """
 
 
@@ -109,15 +152,20 @@ def _jsonl(path: Path) -> list[dict]:
 @pytest.mark.long  # 103 s on the 2-core VM: Ray's head and workers take 30 s to start
 @pytest.mark.skipif(not Path(EPISODES).exists(), reason="no val_mini episodes (make data)")
 @pytest.mark.skipif(not _can_namespace(), reason="needs root, unshare and ip (a network namespace)")
-def test_ray_eval_equals_local(tmp_path: Path) -> None:
+@pytest.mark.parametrize("kill", [False, True], ids=["", "a-worker-killed"])
+def test_ray_eval_equals_local(tmp_path: Path, kill: bool) -> None:
+    """With a worker node killed while it runs an episode: no episode lost, none repeated, the same
+    records and table as the local eval (the lost task run again on the other node)."""
     pytest.importorskip("ray")
     ray_out, local_out = tmp_path / "ray", tmp_path / "local"
     tmp = Path(tempfile.mkdtemp(prefix="rtnav-ray-", dir="/tmp"))  # short: Ray's socket paths must fit
     t0 = time.monotonic()
     try:
-        done = subprocess.run(["unshare", "--net", "--pid", "--fork", "--mount-proc", sys.executable, "-c", CLUSTER,
+        env = {**os.environ, **({"RTNAV_KILL_WORKER": "1"} if kill else {})}
+        script = CLUSTER.replace("exec(KILL_SOURCE)", KILL)
+        done = subprocess.run(["unshare", "--net", "--pid", "--fork", "--mount-proc", sys.executable, "-c", script,
                                str(tmp), str(ray_out), str(local_out), *EVAL], capture_output=True, text=True,
-                               timeout=400)
+                               timeout=500, env=env)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
@@ -137,7 +185,10 @@ def test_ray_eval_equals_local(tmp_path: Path) -> None:
         assert m["command"][m["command"].index("--out") + 1] == str(cell_r / run)  # as the local runner's
         nodes.add(m["ray_node"])
         assert f"run folder: {cell_r / run}" in (cell_r / f"{run}.log").read_text()
-    assert len(nodes) == 2  # one episode on each worker
+    if kill:  # the killed node's episode ran again on the survivor: both there, each once
+        assert "killed raylet" in done.stdout and len(nodes) == 1, done.stdout
+    else:
+        assert len(nodes) == 2  # one episode on each worker
     tr, tl = (json.loads((o / "table.json").read_text()) for o in (ray_out, local_out))
     assert tr["agents"] == tl["agents"] and tr["agents"]["rtnav"]["real"]["episodes"] == 2
     assert sorted(p.name for p in (cell_r / "episodes").iterdir()) == ["0-0.png", "0-1.png"]
