@@ -25,7 +25,6 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import time
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -36,13 +35,13 @@ from pipeline.checks import topological_order
 from pipeline.errors import UserError
 from pipeline.lockstep import EpisodeSource, Lane, StageFailed, StepResult, VirtualClock, make_lane
 from pipeline.runfolder import write_json
+from pipeline.stage_process import launch
 
 if TYPE_CHECKING:
     from pipeline.lockstep_run import LockstepRun
 
 SETUP_TIMEOUT_S = 600.0  # a model load, an episode's scene
 CLOSE_GRACE_S = 5.0
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
 
 class StageProcess:
@@ -168,13 +167,8 @@ class StageProcesses:
         write_json(spec_path, spec)
         log_path = run.run_dir / "logs" / f"{name}.lockstep.log"
         log_path.parent.mkdir(parents=True, exist_ok=True)
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (str(PROJECT_ROOT), os.getcwd(), env.get("PYTHONPATH", "")) if p)
         try:
-            with open(log_path, "wb") as log:
-                proc = subprocess.Popen([sys.executable, "-m", "pipeline.stage_process", str(spec_path)],
-                                        stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                        process_group=0, pass_fds=(theirs.fileno(),))
+            proc = launch(spec_path, log_path, pass_fds=(theirs.fileno(),))
         finally:
             theirs.close()
         conn = Connection(ours.detach())

@@ -13,11 +13,25 @@ from __future__ import annotations
 import json
 import os
 import signal
+import subprocess
 import sys
+from pathlib import Path
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
                "VECLIB_MAXIMUM_THREADS", "TORCH_NUM_THREADS")
 PR_SET_PDEATHSIG = 1
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+
+
+def launch(spec_path: Path, log_path: Path, pass_fds: tuple[int, ...] = ()) -> subprocess.Popen[bytes]:
+    """Start a stage's process on its spec (the supervisor's and the lockstep coordinator's way): its
+    output into `log_path`, in a process group of its own, the project importable."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(PROJECT_ROOT), os.getcwd(), env.get("PYTHONPATH", "")) if p)
+    with open(log_path, "wb") as log:
+        return subprocess.Popen([sys.executable, "-m", "pipeline.stage_process", str(spec_path)],
+                                stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                process_group=0, pass_fds=pass_fds)
 
 
 def _limit_threads(threads: int, cpus: list[int] | None) -> None:

@@ -15,7 +15,6 @@ import os
 import resource
 import signal
 import subprocess
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,13 +41,13 @@ from pipeline.profile import achieved_hz, chrome_trace, stage_profile
 from pipeline.progress import ProgressLine
 from pipeline.results import merge_records, merge_results
 from pipeline.runfolder import run_id_for, write_json
+from pipeline.stage_process import launch
 from shm import Ring, Slot, sweep_stale
 
 LOOP_S = 0.05
 SWAP_TIMEOUT_S = 180.0
 STOP_GRACE_S = 1.5  # then SIGKILL: shutdown completes within 2 s
 MAX_BACKOFF_S = 30.0
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
 
 @dataclass
@@ -183,13 +182,7 @@ class Supervisor:
             spec_path = self.run_dir / "stages" / f"{st.name}.{gen}.json"
             write_json(spec_path, spec)
             log_path = self.run_dir / "logs" / f"{st.name}.{gen}.log"
-            env = dict(os.environ)
-            env["PYTHONPATH"] = os.pathsep.join(p for p in (str(PROJECT_ROOT), os.getcwd(),
-                                                             env.get("PYTHONPATH", "")) if p)
-            with open(log_path, "wb") as log:
-                proc = subprocess.Popen([sys.executable, "-m", "pipeline.stage_process", str(spec_path)],
-                                        stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                                        env=env, process_group=0)
+            proc = launch(spec_path, log_path)
         except BaseException:
             close_and_unlink(made)
             raise
