@@ -71,6 +71,24 @@ def box_mask(depth: np.ndarray, box: np.ndarray | tuple[float, float, float, flo
     return mask
 
 
+def detection_masks(depth: np.ndarray, boxes: np.ndarray, hfov_deg: float, camera_height: float, pitch: float,
+                    max_depth: float, derive: bool = True) -> np.ndarray:
+    """Bool (N, H, W): each box's object mask from depth (`box_mask`, the floor excluded), or with
+    `derive` off the box itself. Near-clip pixels stay in (measured: excluding them lowers the IoU,
+    0.74 -> 0.73); back-projection drops them anyway."""
+    h, w = depth.shape
+    masks = np.zeros((len(boxes), h, w), bool)
+    if derive and len(boxes):
+        floor = floor_pixels(depth, hfov_deg, camera_height, pitch)
+        for i, box in enumerate(boxes):
+            masks[i] = box_mask(depth, box, max_depth=max_depth, floor=floor)
+        return masks
+    for i, box in enumerate(boxes):
+        x1, y1, x2, y2 = (round(float(v)) for v in box)
+        masks[i, max(0, y1):max(0, y2), max(0, x1):max(0, x2)] = True
+    return masks
+
+
 def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
     union = np.count_nonzero(a | b)
     return float(np.count_nonzero(a & b) / union) if union else 0.0

@@ -27,7 +27,7 @@ from stages.common import messages as m
 from stages.detect.base import Detections, FrameInput
 from stages.detect.configs import CenterNetConfig, Owlv2Config, SemanticConfig
 from stages.detect.gate import AfterActionGate
-from stages.detect.masks import box_mask, floor_pixels
+from stages.detect.masks import detection_masks
 from stages.detect.vocab import default_embedder, match_labels, phrases
 
 DetectorChoice = Choice(CenterNetConfig, Owlv2Config, SemanticConfig)
@@ -152,16 +152,8 @@ class DetectStage(Stage):
         masks = np.zeros((k, h, w), bool)
         n = len(det)
         boxes[:n], scores[:n] = det.boxes, det.scores
-        if self.p.masks and n:
-            floor = floor_pixels(frame.depth, camera.hfov_deg, camera.height, float(pose[3]))
-            for i in range(n):
-                # near-clip pixels stay in (measured: excluding them lowers the IoU, 0.74 -> 0.73);
-                # back-projection drops them anyway
-                masks[i] = box_mask(frame.depth, det.boxes[i], max_depth=camera.max_depth, floor=floor)
-        else:
-            for i in range(n):
-                x1, y1, x2, y2 = (round(float(v)) for v in det.boxes[i])
-                masks[i, max(0, y1):max(0, y2), max(0, x1):max(0, x2)] = True
+        masks[:n] = detection_masks(frame.depth, det.boxes, camera.hfov_deg, camera.height, float(pose[3]),
+                                    camera.max_depth, derive=self.p.masks)
         return {"boxes": boxes, "scores": scores, "masks": masks, "depth": frame.depth,  # copied once, by publishing
                 "pose": pose}
 

@@ -35,10 +35,10 @@ from pipeline.ports import Port
 from pipeline.stage import Inputs, Out, Outputs, Received, Stage, StageContext, StageParams
 from stages.common import messages as m
 from stages.mapping.episode_map import PathTrack, write_episode_map
+from stages.mapping.fold import fold_detections
 from stages.mapping.frontiers import extract_frontiers
 from stages.mapping.object_graph import GraphConfig, ObjectGraph
 from stages.mapping.obstacle_map import MapConfig, ObstacleMap
-from stages.mapping.projection import back_project
 from stages.mapping.views import FrameKeeper, SectorLooks, fill_rows
 
 
@@ -217,22 +217,8 @@ class MapperStage(Stage):
 
     def fold_detections(self, dets: Received) -> None:
         """Back-project each detection's mask with the depth and pose it was detected on."""
-        cam: m.CameraMeta = dets.meta.camera
-        depth = np.asarray(dets.arrays["depth"])
-        pose = np.asarray(dets.arrays["pose"], np.float64)
-        h, w = depth.shape
-        floor_y = cam.floor_y
-        for i, label in enumerate(dets.meta.labels[: dets.meta.n]):
-            mask = np.asarray(dets.arrays["masks"][i])
-            if not mask.any():
-                continue
-            x1, y1, x2, y2 = (float(v) for v in dets.arrays["boxes"][i])
-            pts = back_project(depth, cam.hfov_deg, (pose[0], floor_y + cam.height, pose[1]), pose[2], pose[3],
-                               mask=mask, min_depth=cam.min_depth, max_depth=cam.max_depth)
-            if len(pts) > self.p.max_points:
-                rng = self.ctx.rng(self.episode_id, dets.frame_id, i)  # keyed by the detection, no stream
-                pts = pts[rng.choice(len(pts), self.p.max_points, replace=False)]
-            edge = x1 <= 1 or y1 <= 1 or x2 >= w - 1 or y2 >= h - 1  # VLFM: cut off by the frame
-            self.graph.add_detection(label, float(dets.arrays["scores"][i]), pts, dets.frame_id, pose,
-                                     provisional=edge, camera_y=floor_y + cam.height, floor_y=floor_y,
-                                     box=(x1, y1, x2, y2))
+        n = dets.meta.n
+        fold_detections(self.graph, dets.meta.labels[:n], dets.arrays["scores"], dets.arrays["boxes"],
+                        dets.arrays["masks"], np.asarray(dets.arrays["depth"]),
+                        np.asarray(dets.arrays["pose"], np.float64), dets.meta.camera, dets.frame_id,
+                        self.p.max_points, lambda i: self.ctx.rng(self.episode_id, dets.frame_id, i))
