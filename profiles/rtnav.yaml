@@ -85,7 +85,7 @@ stages:
   vlm:
     impl: stages.vlm.stage:VlmStage
     rate_hz: 20
-    budget_ms: 1000
+    budget_ms: 50  # a step hands requests to the model's thread and collects answers (p99 9.6 ms here)
     threads: 1
     reads: {requests: vlm_requests, truth: truth}
     writes: {answers: vlm_answers}

@@ -1,0 +1,244 @@
+"""Precision and recall of each verifier's acceptance on the calibration set, per threshold, and the
+thresholds the graphs use (chosen here, before any reported run).
+
+    python -m stages.planning.calibrate                        # builds data/calibration/val once, then scores
+    python -m stages.planning.calibrate --verifiers detector,oracle --out docs/results/calibration
+
+The set (`stages.planning.calibration_set`): the candidates the agent's detector and object graph
+propose on `val` scenes, labelled by the simulator's truth; one row per object, not per question.
+Each verifier scores every candidate once:
+- `vlm`: the VLM stage's backend of `profiles/rtnav.yaml` (Gemma 3 270M, in process; it reads the
+  words, not the picture) asked the planner's verify question; the score is p_yes, and an answer
+  that is no answer (`malformed`, an error) is never an acceptance;
+- `detector`: the object's best detector score (the `detector` verifier, VLFM's shape);
+- `look`: the detector's second, closer look at the best view's crop (`stages.verify.look`: the CPU
+  stand-in for the VLM looking at the crop);
+- `both`: the look, then the VLM (accepted when both accept);
+- `oracle`: the stand-in that answers from the truth (`stages.vlm.backends.oracle`, 95% accuracy).
+A threshold's precision is the share of accepted candidates that are the target, its recall the share
+of the targets accepted, each with its Wilson 95% interval. The chosen threshold is the one with the
+highest recall among those whose precision reaches `--precision` (0.9: the issue's target), ties to
+the higher threshold; `both` searches the pairs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from bench.stats import machine, wilson
+from pipeline.errors import UserError
+from pipeline.textable import table
+from stages.planning.calibration_set import Candidate, build_set, read_set, target_labels
+
+VERIFIERS = ("vlm", "detector", "look", "both", "oracle")
+SET_DIR = Path("data/calibration/val")
+Score = float | None  # None: no answer (never an acceptance)
+
+
+def question(c: Candidate) -> tuple[str, list[str]]:
+    """The planner's verify description of the candidate and its competing labels (policy._verify_candidates)."""
+    others = c.nearby
+    desc = (f"a {c.label} (detector score {c.score:.2f}, seen in {c.n_views} views) {c.distance_m:.1f} m away"
+            + (f"; near it: {', '.join(others)}" if others else ""))
+    targets = set(target_labels(c.category))
+    competing = [lb for lb in dict.fromkeys([*c.other_labels, *others]) if lb not in targets and lb != c.label]
+    return desc, competing
+
+
+def vlm_scores(cands: Sequence[Candidate], log: Callable[[str], None]) -> list[Score]:
+    from stages.common.messages import VlmRequestMeta
+    from stages.vlm.backends.base import Job
+    from stages.vlm.backends.local import LocalConfig
+    from stages.vlm.errors import VlmFailure
+
+    be = LocalConfig().build(threads=1)
+    out: list[Score] = []
+    try:
+        for i, c in enumerate(cands):
+            desc, competing = question(c)
+            meta = VlmRequestMeta(id=i, kind="verify", index=0, target=c.category, candidates=[desc],
+                                  points=[c.goal], competing=competing, deadline_ns=time.monotonic_ns() + 600 * 10**9)
+            try:
+                out.append(be.answer(Job(meta, time.monotonic_ns())).p_yes)
+            except VlmFailure as exc:
+                log(f"vlm: candidate {i}: {exc.kind} (never an acceptance)")
+                out.append(None)
+    finally:
+        be.close()
+    return out
+
+
+def look_scores(cands: Sequence[Candidate], frames: np.ndarray) -> list[Score]:
+    from stages.verify.look import LookConfig, Looker
+
+    looker = Looker(LookConfig())
+    return [looker.score([(frames[c.frame], c.box)], c.label) for c in cands]
+
+
+def oracle_scores(cands: Sequence[Candidate]) -> list[Score]:
+    from stages.common.messages import TruthMeta, VlmRequestMeta
+    from stages.vlm.backends.base import Job
+    from stages.vlm.backends.oracle import OracleConfig
+
+    be = OracleConfig().build()
+    out: list[Score] = []
+    for i, c in enumerate(cands):
+        meta = VlmRequestMeta(id=i, kind="verify", index=0, target=c.category, candidates=[c.label],
+                              points=[c.goal], deadline_ns=0)
+        truth = TruthMeta(index=0, episode="", category=c.category, objects=c.goal_objects, radius_m=c.goal_radius_m)
+        out.append(be.answer(Job(meta, 0, truth=truth)).p_yes)
+    return out
+
+
+def accepted_counts(scores: Sequence[Score], truth: Sequence[bool], t: float) -> tuple[int, int]:
+    """(true, false) candidates accepted at threshold t."""
+    tp = sum(1 for s, y in zip(scores, truth, strict=True) if s is not None and s >= t and y)
+    fp = sum(1 for s, y in zip(scores, truth, strict=True) if s is not None and s >= t and not y)
+    return tp, fp
+
+
+def row(tp: int, fp: int, positives: int, **key: float) -> dict:
+    p_lo, p_hi = wilson(tp, tp + fp)
+    r_lo, r_hi = wilson(tp, positives)
+    return {**key, "accepted_true": tp, "accepted_false": fp,
+            "precision": tp / (tp + fp) if tp + fp else None, "precision_ci": [p_lo, p_hi] if tp + fp else None,
+            "recall": tp / positives if positives else None, "recall_ci": [r_lo, r_hi] if positives else None}
+
+
+def thresholds_of(scores: Sequence[Score]) -> list[float]:
+    """Every distinct score (a threshold between two of them accepts what the upper one does)."""
+    return sorted({round(float(s), 4) for s in scores if s is not None})
+
+
+def choose(rows: list[dict], precision: float) -> dict | None:
+    """The row of highest recall whose precision reaches `precision` (ties: the higher threshold)."""
+    ok = [r for r in rows if r["precision"] is not None and r["precision"] >= precision]
+    if not ok:
+        return None
+    return max(ok, key=lambda r: (r["recall"], tuple(v for k, v in r.items() if k.startswith("threshold"))))
+
+
+def sweep(scores: Sequence[Score], truth: Sequence[bool]) -> list[dict]:
+    pos = sum(truth)
+    return [row(*accepted_counts(scores, truth, t), pos, threshold=t) for t in thresholds_of(scores)]
+
+
+def sweep_both(look: Sequence[Score], vlm: Sequence[Score], truth: Sequence[bool]) -> list[dict]:
+    """Accepted when the look reaches a and the VLM reaches b, for every pair (a, b)."""
+    pos = sum(truth)
+    rows = []
+    for a in thresholds_of(look):
+        passed = [v if lk is not None and lk >= a else None for lk, v in zip(look, vlm, strict=True)]
+        for b in thresholds_of(passed):
+            rows.append(row(*accepted_counts(passed, truth, b), pos, threshold_look=a, threshold_vlm=b))
+    return rows
+
+
+def fmt_ci(v: float | None, ci: list[float] | None) -> str:
+    return "-" if v is None or ci is None else f"{v:.2f} [{ci[0]:.2f}, {ci[1]:.2f}]"
+
+
+def print_verifier(name: str, rows: list[dict], chosen: dict | None, precision: float, every: float = 0.05) -> None:
+    """A row per `every` of threshold (the first at or above it), and the chosen one."""
+    shown, last = [], -math.inf
+    for r in rows:
+        t = r.get("threshold", r.get("threshold_vlm"))
+        if t >= last + every:
+            shown.append(r)
+            last = t
+    print(f"\n{name}:")
+    if "threshold" in (rows[0] if rows else {}):
+        cells = [{"t": r["threshold"], "ok": r["accepted_true"], "bad": r["accepted_false"],
+                  "p": fmt_ci(r["precision"], r["precision_ci"]), "r": fmt_ci(r["recall"], r["recall_ci"])}
+                 for r in shown]
+        print(table(cells, [("t", "threshold", ".3f"), ("ok", "true accepted", "d"), ("bad", "false accepted", "d"),
+                            ("p", "precision [95%]", "s"), ("r", "recall [95%]", "s")]))
+    if chosen is None:
+        print(f"  no threshold reaches precision {precision:.2f}")
+    else:
+        keys = ", ".join(f"{k} {v:.3f}" for k, v in chosen.items() if k.startswith("threshold"))
+        print(f"  chosen: {keys}: precision {fmt_ci(chosen['precision'], chosen['precision_ci'])}, "
+              f"recall {fmt_ci(chosen['recall'], chosen['recall_ci'])} "
+              f"({chosen['accepted_true']} true, {chosen['accepted_false']} false accepted)")
+
+
+def score_all(verifiers: Sequence[str], cands: list[Candidate], frames: np.ndarray, cache: Path,
+              log: Callable[[str], None]) -> dict[str, list[Score]]:
+    """Each verifier's scores, from the set's cache when the set has not changed since."""
+    have = json.loads(cache.read_text()) if cache.exists() else {}
+    need = {"vlm", "look"} if "both" in verifiers else set()
+    out: dict[str, list[Score]] = {}
+    for v in [*dict.fromkeys([*need, *verifiers])]:
+        if v == "both":
+            continue
+        if v in have and len(have[v]) == len(cands):
+            out[v] = have[v]
+            continue
+        t = time.monotonic()
+        if v == "detector":
+            out[v] = [c.score for c in cands]
+        elif v == "vlm":
+            out[v] = vlm_scores(cands, log)
+        elif v == "look":
+            out[v] = look_scores(cands, frames)
+        elif v == "oracle":
+            out[v] = oracle_scores(cands)
+        log(f"{v}: {len(cands)} candidates scored in {time.monotonic() - t:.0f} s")
+        have[v] = out[v]
+        cache.write_text(json.dumps(have) + "\n")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--set", type=Path, default=SET_DIR, help="the calibration set's folder (built if absent)")
+    ap.add_argument("--episodes", default="data/objectnav/val/val.json.gz", help="whose scenes the set is built on")
+    ap.add_argument("--rebuild", action="store_true", help="build the set again")
+    ap.add_argument("--verifiers", default=",".join(VERIFIERS))
+    ap.add_argument("--precision", type=float, default=0.9, help="the wanted share of right acceptances")
+    ap.add_argument("--out", type=Path, help="write summary.json (the tables and the choices) here")
+    a = ap.parse_args(argv)
+    verifiers = [v.strip() for v in a.verifiers.split(",") if v.strip()]
+    try:
+        bad = [v for v in verifiers if v not in VERIFIERS]
+        if bad:
+            raise UserError(f"--verifiers: unknown {', '.join(bad)} (known: {', '.join(VERIFIERS)})")
+        if "val_mini" in str(a.episodes) or "test" in Path(a.episodes).name:
+            raise UserError(f"--episodes {a.episodes}: calibrate on `val`, never on a reported split")
+        if a.rebuild or not (a.set / "candidates.jsonl").exists():
+            from stages.sim.assets.catalogue import load_catalogue
+            from stages.sim.episodes import read_episodes
+
+            build_set(read_episodes(a.episodes), load_catalogue(), a.set, progress=lambda s: print(f"set: {s}"))
+        cands, frames, how = read_set(a.set)
+    except (UserError, OSError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    truth = [c.truth for c in cands]
+    print(f"{len(cands)} candidates on {len(how['scenes'])} val scenes ({how['runner']}): {sum(truth)} targets, "
+          f"{len(cands) - sum(truth)} not")
+    scores = score_all(verifiers, cands, frames, a.set / "scores.json", print)
+    summary: dict = {"set": how, "candidates": len(cands), "targets": sum(truth), "precision_wanted": a.precision,
+                     "machine": machine(), "verifiers": {}}
+    for v in verifiers:
+        rows = sweep_both(scores["look"], scores["vlm"], truth) if v == "both" else sweep(scores[v], truth)
+        chosen = choose(rows, a.precision)
+        print_verifier(v, rows, chosen, a.precision)
+        summary["verifiers"][v] = {"chosen": chosen, "unanswered": sum(s is None for s in scores.get(v, [])),
+                                   "rows": rows if v != "both" else [r for r in rows if r is chosen]}
+    if a.out is not None:
+        a.out.mkdir(parents=True, exist_ok=True)
+        (a.out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

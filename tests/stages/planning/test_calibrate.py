@@ -1,0 +1,59 @@
+"""The calibration's arithmetic: acceptances per threshold, the choice under a precision floor, the
+look-then-VLM pairs, and that no answer is never an acceptance."""
+
+from __future__ import annotations
+
+import pytest
+
+from stages.planning.calibrate import accepted_counts, choose, main, sweep, sweep_both
+
+TRUTH = [True, True, True, False, False]
+
+
+def test_an_unanswered_candidate_is_never_accepted() -> None:
+    assert accepted_counts([None, 0.9, None, None, 0.1], TRUTH, 0.0) == (1, 1)
+
+
+@pytest.mark.parametrize(("scores", "wanted", "threshold", "recall"), [
+    ([0.9, 0.8, 0.3, 0.7, 0.2], 0.9, 0.8, 2 / 3),  # 0.7 lets a false one in: precision 2/3
+    ([0.9, 0.8, 0.3, 0.7, 0.2], 0.6, 0.3, 1.0),  # 3 of 4 at 0.3 (0.75 >= 0.6), every target
+    ([0.9, 0.8, 0.6, 0.1, 0.2], 0.9, 0.6, 1.0),  # a clean cut: the highest recall, the higher threshold
+])
+def test_the_chosen_threshold_has_the_best_recall_at_the_wanted_precision(scores: list[float], wanted: float,
+                                                                          threshold: float, recall: float) -> None:
+    chosen = choose(sweep(scores, TRUTH), wanted)
+    assert chosen is not None and chosen["threshold"] == threshold and chosen["recall"] == pytest.approx(recall)
+    lo, hi = chosen["precision_ci"]
+    assert lo <= chosen["precision"] <= hi
+
+
+def test_no_threshold_when_the_wanted_precision_is_out_of_reach() -> None:
+    assert choose(sweep([0.1, 0.2, 0.3, 0.9, 0.8], TRUTH), 0.9) is None
+
+
+def test_both_in_turn_accepts_only_what_the_look_and_the_vlm_both_accept() -> None:
+    look = [0.9, 0.9, 0.2, 0.9, 0.1]
+    vlm = [0.7, 0.7, 0.9, 0.2, 0.9]  # the VLM alone would accept the 5th (false) with the 3rd
+    chosen = choose(sweep_both(look, vlm, TRUTH), 0.9)
+    assert chosen is not None and (chosen["accepted_true"], chosen["accepted_false"]) == (3, 0)
+    assert chosen["threshold_look"] == 0.2 and chosen["threshold_vlm"] == 0.7  # the 4th and 5th kept out
+
+
+def test_a_reported_split_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--episodes", "data/objectnav/val_mini/val_mini.json.gz"]) == 2
+    assert "never on a reported split" in capsys.readouterr().err
+
+
+def test_a_candidate_is_what_stands_where_it_lies() -> None:
+    from types import SimpleNamespace
+
+    from stages.planning.calibration_set import radius_of, what_is_there
+    from stages.sim.scene import SceneObject
+
+    couch = SceneObject(1, "couch", "sofa", "m1", 0, (0.0, 0.0, 0.0), 0.0, (2.0, 0.8, 0.8))
+    chair = SceneObject(2, "chair", "chair", "m2", 0, (3.0, 0.0, 0.0), 0.0, (0.5, 0.9, 0.5))
+    scene = SimpleNamespace(objects=[couch, chair])
+    assert radius_of(couch) == pytest.approx((2.0 ** 2 + 0.8 ** 2) ** 0.5 / 2 + 0.3)
+    assert what_is_there(scene, 1.0, 0.3) is couch  # within the couch's half diagonal + 0.3 m
+    assert what_is_there(scene, 3.2, 0.1) is chair
+    assert what_is_there(scene, 1.8, 1.5) is None  # between them: nothing of the scene's objects
