@@ -10,10 +10,26 @@ from typing import Any
 
 import numpy as np
 import rerun as rr
+import rerun.blueprint as rrb
 
 from stages.record.convert import field_of, occupancy
 
 TARGET, OTHER = (255, 50, 50), (50, 230, 80)
+
+
+def layout() -> rrb.Blueprint:
+    """The file's default layout: the camera with its boxes and the depth, the map with what is drawn on it,
+    each stage's rate (the side panels folded, so the views get the window)."""
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(rrb.Spatial2DView(origin="camera/rgb", name="camera: RGB and detections"),
+                         rrb.Spatial2DView(origin="camera/depth", name="depth"), row_shares=[3, 2]),
+            rrb.Spatial2DView(origin="map/occupancy",
+                              name="map: frontiers (blue), path (orange), goal (magenta), robot (yellow)"),
+            rrb.TimeSeriesView(origin="timing", name="achieved Hz per stage"),
+            column_shares=[4, 4, 3]),
+        rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed"))
 
 
 class RerunFile:
@@ -21,7 +37,7 @@ class RerunFile:
 
     def __init__(self, path: str, application: str = "rtnav"):
         self.rec = rr.RecordingStream(application)
-        self.rec.save(path)
+        self.rec.save(path, default_blueprint=layout())
         self.map: dict[str, Any] = {}  # the newest map's geometry: (origin_xz, px_per_m, size)
 
     def _px(self, pts: np.ndarray) -> np.ndarray | None:
