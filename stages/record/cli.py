@@ -62,7 +62,9 @@ def add_replay_command(sub: Any, run: Callable[[argparse.Namespace], int]) -> No
                                                       "replay removes)")
     r.add_argument("--out", help="run folder (default: a new folder under runs/)")
     r.add_argument("--duration", type=float, help="seconds to run (default: until the recording ends)")
-    r.add_argument("--clock", choices=["real", "sync"], help="override the graph's clock")
+    r.add_argument("--clock", choices=["real", "sync", "lockstep"], help="override the graph's clock (lockstep: the "
+                                                                         "recording paced in virtual time)")
+    r.add_argument("--in-process", action="store_true", help="lockstep: every stage in this one process")
     r.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a field of the graph")
     r.add_argument("--quiet", action="store_true", help="no progress line")
     add_run_flags(r)

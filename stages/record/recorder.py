@@ -44,6 +44,7 @@ class RecorderParams(StageParams):
 
 class Recorder(Stage):
     Params = RecorderParams
+    lockstep_latency_ms = 0.0  # an observer: under lockstep what it records does not depend on this machine
 
     @classmethod
     def ports(cls, params: BaseModel) -> tuple[dict[str, Port], dict[str, Port]]:

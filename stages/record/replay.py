@@ -14,11 +14,18 @@ in one step would lose one) and all that are due for a ring. So `fast` is one me
 channel per step of this stage's timer (`rate_hz` in the graph, 200 by default): the transport has
 no back-pressure on a slot, so a consumer slower than that sees only the newest message, as it
 would live from a writer that fast. The stage ends the run `linger_s` (1 s) after the last message.
+
+Every time here is the run's (`ctx.now_ns()`), so under `--clock lockstep` the recording is paced in
+virtual time: the stage is a timer whose steps take no virtual time (`lockstep_latency_ms = 0`, as the
+sim), so a message goes out at the first tick of its timer (5 ms apart at 200 Hz) at or after its
+recorded time, measured from the recording's first message, which goes out at the episode's start
+(1 s). What the consumers make of it then depends on their latency models only, not on this machine:
+two lockstep replays of a recording through consumers whose latency is drawn (any model but
+`measured`) publish the same messages at the same virtual times.
 """
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 from typing import Literal
 
@@ -30,7 +37,7 @@ from shm.cell import Message
 from stages.record.recording import Recording
 
 COLUMNS = [Column("replay_messages", "replayed", "d"), Column("replay_late_ms_max", "late max ms", ".1f")]
-RESULTS_EVERY_S = 1.0
+RESULTS_EVERY_NS = 10**9
 
 
 class ReplayedChannel(BaseModel):
@@ -52,7 +59,7 @@ class ReplayParams(StageParams):
 
 class Replay(Stage):
     Params = ReplayParams
-    wall_clock_only = "it paces a recording by the wall clock (lockstep replay is not implemented)"
+    lockstep_latency_ms = 0.0  # a message is published at the tick it is due, as recorded
 
     @classmethod
     def ports(cls, params: BaseModel) -> tuple[dict[str, Port], dict[str, Port]]:
@@ -72,7 +79,7 @@ class Replay(Stage):
         self.first_ns = self.pending[1].write_ns if self.pending else 0
         self.sent = 0
         self.late_ms_max = 0.0
-        self._results_at = 0.0
+        self._results_at: int | None = None
         self.ended_ns: int | None = None
 
     def _due_ns(self, m: Message) -> int:
@@ -101,9 +108,8 @@ class Replay(Stage):
                 out[channel] = msg
             self.sent += 1
             self.pending = next(self.stream, None)
-        wall = time.monotonic()
-        if self.pending is None or wall - self._results_at >= RESULTS_EVERY_S:
-            self._results_at = wall
+        if self.pending is None or self._results_at is None or now - self._results_at >= RESULTS_EVERY_NS:
+            self._results_at = now
             self._write_results()
         if self.pending is None:
             self.ended_ns = self.ended_ns or now

@@ -24,7 +24,6 @@ WALL_OR_STREAM = re.compile(r"time\.(monotonic|time|perf_counter)|datetime\.now|
 ALLOWED = {  # file -> why its matches are not a lockstep hazard
     "stages/camera/source.py": "a camera's frames come on the wall clock: CameraStage is wall_clock_only",
     "stages/camera/stage.py": "CameraStage is wall_clock_only",
-    "stages/record/replay.py": "Replay is wall_clock_only",
     "stages/record/view.py": "Viewer is wall_clock_only",
     "stages/record/sink.py": "the log times in a recording: its stamps on the wall clock epoch (not an output)",
     "stages/ros2/node.py": "ROS stamps are wall time: the bridges are wall_clock_only",

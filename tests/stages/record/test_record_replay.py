@@ -4,6 +4,7 @@ same messages; the replay's timing on a fake clock; the one-line errors of the c
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -16,11 +17,14 @@ from pipeline.cli import main
 from pipeline.errors import UserError
 from pipeline.graph import Graph, parse_graph
 from pipeline.local import LocalPipeline
+from pipeline.lockstep import ORIGIN_NS
+from pipeline.lockstep_run import LockstepRun
 from pipeline.stage import Received, StageContext, received
 from shm import ArraySpec, MessageSpec
 from shm.cell import Message
 from stages.record import raw
 from stages.record.recorder import Recorder
+from stages.record.recording import Recording
 from stages.record.replay import Replay
 from stages.record.transform import add_recorder, with_replay, without_stages
 from tests.pipeline.graphs import write_graph
@@ -167,3 +171,66 @@ def test_user_mistakes_are_one_line(recording, tmp_path: Path, capsys: pytest.Ca
     assert set(only_goal.stages) == {"camera", "burst", "replay"} and "path" not in only_goal.channels
     with pytest.raises(UserError, match="none of its channels"):
         with_replay(resolved(graph_doc()), str(_tiny_recording(tmp_path / "tiny")), "g.yaml")
+
+
+def _messages(path: Path) -> list[tuple[str, Message]]:
+    rec = Recording(path)
+    try:
+        return list(rec.messages())
+    finally:
+        rec.close()
+
+
+def test_a_lockstep_replay_publishes_each_message_at_its_recorded_virtual_time(tmp_path: Path, run_id: str) -> None:
+    path = _tiny_recording(tmp_path / "tiny")
+    doc = {"clock": "lockstep",
+           "channels": {"a": {"kind": "slot", "meta_max": 64, "arrays": {"v": {"dtype": "int64", "shape": [1]}}},
+                        "r": {"kind": "ring", "depth": 8, "meta_max": 64,
+                              "arrays": {"v": {"dtype": "int64", "shape": [1]}}},
+                        "b": {"kind": "slot"}},
+           "stages": {"replay": {"impl": "stages.record.replay:Replay", "rate_hz": 200, "budget_ms": 20,
+                                 "writes": ["a", "r"], "params": {"path": str(path), "linger_s": 0.1,
+                                                                  "channels": {"a": {"kind": "slot"},
+                                                                               "r": {"kind": "ring"}}}},
+                      "relay": {"impl": "stages.toy:PassThrough", "trigger": "in", "budget_ms": 10,
+                                "reads": {"in": "a"}, "writes": {"out": "b"}, "latency": {"fixed_ms": 3}}}}
+    graph = add_recorder(resolved(doc), "a,r,b", "g.yaml")
+    recorder = graph.stages["recorder"].model_copy(update={"rate_hz": 1000})  # a tick a ms: it sees every message
+    graph = graph.model_copy(update={"stages": {**graph.stages, "recorder": recorder}})
+    runs = []
+    for k in range(2):
+        run_dir = tmp_path / f"{run_id}-{k}"
+        run_dir.mkdir()
+        summary = LockstepRun(graph, "g.yaml", run_dir, in_process=True).run()
+        assert summary["stop_reason"] == "finished: end of the recording (7 messages replayed)", summary
+        assert summary["replay_messages"] == 7 and summary["record_dropped"] == 0
+        runs.append((_messages(run_dir / "run.mcap"), json.loads((run_dir / "lockstep.json").read_text())))
+    (got, ls_a), (again, ls_b) = runs
+    ms = [(ch, (m.write_ns - ORIGIN_NS) / 1e6, m.meta["seq"]) for ch, m in got]
+    # a at 0, 10, 20, 20 ms recorded: out at those virtual times (the second one of 20 ms a tick later: one a step);
+    # r's three at 5 ms together; the relay's copies of a 3 ms (its latency) after each
+    assert ms == [("a", 0.0, 1), ("b", 3.0, 1), ("r", 5.0, 1), ("r", 5.0, 2), ("r", 5.0, 3), ("a", 10.0, 2),
+                  ("b", 13.0, 2), ("a", 20.0, 3), ("b", 23.0, 3), ("a", 25.0, 4), ("b", 28.0, 4)]
+    assert len(got) == len(again) and all(
+        ca == cb and same(x, y) for (ca, x), (cb, y) in zip(got, again, strict=True))  # stamps included
+    assert ls_a["digests"] == ls_b["digests"] and ls_a["digests"]["relay"]["messages"] == 4
+
+
+def test_two_lockstep_replays_of_a_recording_are_identical(recording, tmp_path: Path, run_id: str,
+                                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    path, published, _ = recording
+    monkeypatch.setattr("pipeline.cli.write_plots", lambda run_dir, profile: None)  # 90% of the time, not tested here
+    graph = write_graph(tmp_path, graph_doc())
+    outs = [tmp_path / f"{run_id}-lockstep-{k}" for k in range(2)]
+    for out in outs:
+        assert main(["replay", str(path), graph, "--clock", "lockstep", "--in-process", "--quiet", "--out", str(out),
+                     "--record", ",".join(CHANNELS)]) == 0
+    a, b = (json.loads((o / "lockstep.json").read_text())["digests"] for o in outs)
+    assert a == b and a["replay"]["messages"] == sum(len(v) for v in published.values())
+    first, second = (_messages(o / "run.mcap") for o in outs)
+    assert len(first) == len(second) > 0 and all(
+        ca == cb and same(x, y) for (ca, x), (cb, y) in zip(first, second, strict=True))
+    for ch in CHANNELS:  # the replay's k-th message of a channel is the k-th published live (a recorder at 100 Hz
+        # misses some of the replay's 200 Hz: gaps in the sequence)
+        replayed = [x for c, x in first if c == ch]
+        assert replayed and all(same(x, published[ch][x.seq - 1], stamps=False) for x in replayed), ch
