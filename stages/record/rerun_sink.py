@@ -17,14 +17,16 @@ from stages.record.convert import field_of, occupancy
 TARGET, OTHER = (255, 50, 50), (50, 230, 80)
 
 
-def layout() -> rrb.Blueprint:
-    """The file's default layout: the camera with its boxes and the depth, the map with what is drawn on it,
-    each stage's rate (the side panels folded, so the views get the window)."""
+def layout(map_bounds: tuple[float, float, float, float] | None = None) -> rrb.Blueprint:
+    """The file's default layout: the camera with its boxes and the depth, the map with what is drawn on it
+    (`map_bounds`: the part of the map image shown, x0, x1, y0, y1 in pixels), each stage's rate; the side
+    panels folded, so the views get the window."""
+    bounds = None if map_bounds is None else rrb.VisualBounds2D(x_range=map_bounds[:2], y_range=map_bounds[2:])
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(rrb.Spatial2DView(origin="camera/rgb", name="camera: RGB and detections"),
                          rrb.Spatial2DView(origin="camera/depth", name="depth"), row_shares=[3, 2]),
-            rrb.Spatial2DView(origin="map/occupancy",
+            rrb.Spatial2DView(origin="map/occupancy", visual_bounds=bounds,
                               name="map: frontiers (blue), path (orange), goal (magenta), robot (yellow)"),
             rrb.TimeSeriesView(origin="timing", name="achieved Hz per stage"),
             column_shares=[4, 4, 3]),
@@ -32,12 +34,20 @@ def layout() -> rrb.Blueprint:
         rrb.TimePanel(state="collapsed"))
 
 
+def central_bounds(size: int) -> tuple[float, float, float, float]:
+    """The central half of a map image `size` pixels a side (the mapper's map is centred on the start: at its
+    20 px/m, 12.5 m each way), as the map view's x0, x1, y0, y1."""
+    return size / 4, 3 * size / 4, size / 4, 3 * size / 4
+
+
 class RerunFile:
     """A Rerun recording stream saving to `path`; `log(kind, channel, arrays, meta, sim_time)` per message."""
 
-    def __init__(self, path: str, application: str = "rtnav"):
+    def __init__(self, path: str, application: str = "rtnav", map_size: int | None = None):
+        """`map_size`: the map image's side in pixels, if known: the map view opens on its central half."""
         self.rec = rr.RecordingStream(application)
-        self.rec.save(path, default_blueprint=layout())
+        # the layout goes with the file's start (a blueprint sent later is lost by `rerun rrd split`)
+        self.rec.save(path, default_blueprint=layout(None if map_size is None else central_bounds(map_size)))
         self.map: dict[str, Any] = {}  # the newest map's geometry: (origin_xz, px_per_m, size)
 
     def _px(self, pts: np.ndarray) -> np.ndarray | None:

@@ -92,7 +92,9 @@ class Viewer(Stage):
         if p.rrd is not None:
             from stages.record.rerun_sink import RerunFile
 
-            self.rerun = RerunFile(p.rrd)
+            sizes = [a.shape[0] for port, spec in ctx.reads.items() if p.channels[port].convert == "map"
+                     for a in spec.arrays if a.name == "obstacles"]
+            self.rerun = RerunFile(p.rrd, map_size=sizes[0] if sizes else None)
         else:
             self.server = foxglove.start_server(name=f"rtnav {ctx.run}", host="127.0.0.1", port=p.port,
                                                 context=self.context)

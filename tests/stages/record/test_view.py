@@ -17,6 +17,7 @@ from pipeline.errors import UserError
 from pipeline.graph import parse_graph
 from pipeline.stage import received
 from stages.common import messages as m
+from stages.record.rerun_sink import central_bounds
 from stages.record.view import Viewer
 from stages.record.view_transform import add_viewer
 from tests.stages.builders import CAMERA, goal, path, record_graph_doc, state
@@ -57,6 +58,7 @@ def test_view_to_an_rrd_file(tmp_path: Path) -> None:
     stage.teardown()
     data = rrd.read_bytes()
     assert data[:3] == b"RRF" and len(data) > 1000
+    assert central_bounds(1000) == (250, 750, 250, 750)  # where the map view opens
 
 
 def test_view_picks_the_channels_it_can_show() -> None:
