@@ -61,7 +61,8 @@ def add_replay_command(sub: Any, run: Callable[[argparse.Namespace], int]) -> No
     r.add_argument("--without", metavar="S1,S2", help="leave these stages out (a reader of a channel whose writer the "
                                                       "replay removes)")
     r.add_argument("--out", help="run folder (default: a new folder under runs/)")
-    r.add_argument("--duration", type=float, help="seconds to run (default: until the recording ends)")
+    r.add_argument("--duration", type=float, help="seconds to run, virtual under lockstep (default: until the "
+                                                   "recording ends)")
     r.add_argument("--clock", choices=["real", "sync", "lockstep"], help="override the graph's clock (lockstep: the "
                                                                          "recording paced in virtual time)")
     r.add_argument("--in-process", action="store_true", help="lockstep: every stage in this one process")
