@@ -37,6 +37,7 @@ from bench.stats import machine, wilson
 from pipeline.errors import UserError
 from pipeline.textable import table
 from stages.planning.calibration_set import Candidate, build_set, read_set, target_labels
+from stages.planning.questions import verify_question
 
 VERIFIERS = ("vlm", "detector", "look", "both", "oracle")
 SET_DIR = Path("data/calibration/val")
@@ -44,13 +45,9 @@ Score = float | None  # None: no answer (never an acceptance)
 
 
 def question(c: Candidate) -> tuple[str, list[str]]:
-    """The planner's verify description of the candidate and its competing labels (policy._verify_candidates)."""
-    others = c.nearby
-    desc = (f"a {c.label} (detector score {c.score:.2f}, seen in {c.n_views} views) {c.distance_m:.1f} m away"
-            + (f"; near it: {', '.join(others)}" if others else ""))
-    targets = set(target_labels(c.category))
-    competing = [lb for lb in dict.fromkeys([*c.other_labels, *others]) if lb not in targets and lb != c.label]
-    return desc, competing
+    """The planner's verify question about the candidate (its description and competing labels)."""
+    return verify_question(c.label, c.score, c.n_views, c.distance_m, c.nearby, c.other_labels,
+                           set(target_labels(c.category)))
 
 
 def vlm_scores(cands: Sequence[Candidate], log: Callable[[str], None]) -> list[Score]:
