@@ -48,12 +48,14 @@ def fit(rgb: np.ndarray, max_h: int, max_w: int) -> tuple[np.ndarray, float]:
     return cv2.resize(rgb, size, interpolation=cv2.INTER_AREA), scale
 
 
-def expand_box(box: Sequence[float], w: int, h: int, scale: float = 1.0) -> Box:
-    """A detection's (x1, y1, x2, y2) in frame pixels, scaled, expanded and clipped to a w x h picture,
-    as inclusive integer pixel bounds."""
+def expand_box(box: Sequence[float], w: int, h: int, scale: float = 1.0,
+               fraction: float = EXPAND_FRACTION) -> Box:
+    """A detection's (x1, y1, x2, y2) in frame pixels, scaled, expanded by `fraction` of its width and
+    height on each side (at least EXPAND_MIN_PX) and clipped to a w x h picture, as inclusive integer
+    pixel bounds. The visual verifier (stages.verify.look) crops with the same box."""
     x1, y1, x2, y2 = (float(v) * scale for v in box)
-    mx = max(EXPAND_MIN_PX, EXPAND_FRACTION * (x2 - x1))
-    my = max(EXPAND_MIN_PX, EXPAND_FRACTION * (y2 - y1))
+    mx = max(EXPAND_MIN_PX, fraction * (x2 - x1))
+    my = max(EXPAND_MIN_PX, fraction * (y2 - y1))
     return (max(0, int(np.floor(x1 - mx))), max(0, int(np.floor(y1 - my))),
             min(w - 1, int(np.ceil(x2 + mx))), min(h - 1, int(np.ceil(y2 + my))))
 
