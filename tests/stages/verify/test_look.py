@@ -12,7 +12,7 @@ from pipeline.errors import UserError
 from stages.detect.centernet import RUNNER_NAMES, CenterNetDetector
 from stages.planning.pictures import expand_box
 from stages.verify.look import RUNNER_NAMES as LOOK_RUNNERS
-from stages.verify.look import Looker, LookConfig, aggregate, crop_box
+from stages.verify.look import LookConfig, Looker, aggregate, crop_box
 from tools.reference_check import load_fixtures
 
 # the reference runner's detections on the whole frame (threshold 0.1)
