@@ -14,7 +14,11 @@ decide. The phases of an episode (`state.Phase`; each has its own state, made on
   when it answers (`ask_choose`; off: the score alone); frontiers that failed twice within 1 m are banned;
 - verify (beside every phase): each candidate of the target's labels goes to the VLM once it is
   confirmed (or, with the `detector` verifier, VLFM's shape, is accepted at once when its detector
-  score reaches `min_score`: no VLM); accepted above the backend's threshold, rejected (confidently, p_yes <= 0.5) three
+  score reaches `min_score`: no VLM; with the `look` verifier, the CPU stand-in for the VLM looking
+  at the crop, it is judged by the looker stage's score of its views, `View.look_scores`: accepted
+  at `accept` or more, a rejection at `reject` or less, undecided between, waiting for a better view;
+  `both`: the look first, and a candidate the look accepts goes to the VLM, which decides); accepted
+  above the backend's threshold, rejected (confidently, p_yes <= 0.5) three
   times means blacklisted; a target accepted from 3 m or more is provisional until verified again
   within 3 m; an error answer is asked again 2 s later, and after 3 of them the object is left
   undecided (never asked again in the episode, neither accepted nor blacklisted);
@@ -38,7 +42,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from pipeline.choice import Choice
 from stages.common import messages as m
@@ -59,6 +63,7 @@ from stages.planning.state import (
     Verdict,
     dist,
 )
+from stages.verify.messages import LookScore
 
 
 class VlmVerifier(BaseModel):
@@ -78,6 +83,36 @@ class DetectorVerifier(BaseModel):
 
     name: Literal["detector"] = "detector"
     min_score: float = Field(default=0.0, ge=0, le=1)  # 0: the detector's own threshold decides
+
+
+class LookVerifier(BaseModel):
+    """`verifier: {name: look, accept: A, reject: R}`: the look (stages.verify.look: the detector's
+    second, closer look at the candidate's best views, the CPU STAND-IN for the VLM looking at the
+    crop) verifies: a confirmed candidate whose look score (across its views) reaches `accept` is
+    accepted; one at or under `reject` is a rejection (counted as the VLM's, `blacklist_after` of
+    them blacklist it); between, undecided: it waits for a new view to be looked at."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: Literal["look"] = "look"
+    # PROVISIONAL, from a small look at scores (19 objects of lit renders of scenes 101-102: true
+    # objects 0.02-0.65, wall crops and crops of another object at most 0.18; docs/agent.md "The
+    # look"): to be replaced by the calibrated ones of `python -m stages.planning.calibrate`
+    accept: float = Field(default=0.2, ge=0, le=1)
+    reject: float = Field(default=0.04, ge=0, le=1)
+
+    @model_validator(mode="after")
+    def _reject_under_accept(self) -> LookVerifier:
+        if self.reject >= self.accept:
+            raise ValueError(f"reject ({self.reject}) must be under accept ({self.accept})")
+        return self
+
+
+class BothVerifier(LookVerifier):
+    """`verifier: {name: both, accept: A, reject: R}`: the look, then the VLM in turn: a look rejection
+    counts as a rejection, a look acceptance sends the candidate to the VLM's verify, which decides."""
+
+    name: Literal["both"] = "both"  # type: ignore[assignment]
 
 
 class PolicyConfig(BaseModel):
@@ -116,7 +151,7 @@ class PolicyConfig(BaseModel):
     max_choices: int = Field(default=8, ge=2)
     synonyms_deadline_s: float = Field(default=10.0, gt=0)
     answer_grace_s: float = Field(default=2.0, ge=0)  # a request is forgotten this long after its deadline
-    verifier: Choice(VlmVerifier, DetectorVerifier) = VlmVerifier()  # who accepts a candidate
+    verifier: Choice(VlmVerifier, DetectorVerifier, LookVerifier, BothVerifier) = VlmVerifier()  # who accepts
     ask_choose: bool = True  # ask the VLM to choose the next frontier (False: the fallback score alone)
 
 
@@ -133,6 +168,7 @@ class View:
     target_labels: list[str]
     nav: m.NavStatusMeta | None
     answers: list[m.VlmAnswerMeta] = field(default_factory=list)
+    look_scores: dict[int, LookScore] = field(default_factory=dict)  # object id -> the looker's result
 
 
 @dataclass
@@ -183,6 +219,8 @@ class RtnavPolicy:
         self.accepted: Target | None = None
         self.nav_seen: tuple[int, str] | None = None
         self.queries_out: list[str] | None = None
+        self.looked: dict[int, int] = {}  # object id -> the look's views already folded
+        self.recheck_since: dict[int, float] = {}  # look: a provisional target within provisional_m since
 
     @property
     def phase(self) -> Phase:
@@ -382,6 +420,8 @@ class RtnavPolicy:
             if isinstance(cfg.verifier, DetectorVerifier):
                 self._judge_by_score(view, o, d, cfg.verifier.min_score, records)
                 continue
+            if isinstance(cfg.verifier, LookVerifier) and not self._judge_by_look(view, o, d, recheck, records):
+                continue  # decided by the look, or waiting for it; `both`: passed on to the VLM below
             # the same question to a model at temperature 0 gets the same answer: ask again only
             # with more evidence (new views) or from much closer
             if not recheck and v.asked_views and o.n_views <= v.asked_views and d > v.asked_m - cfg.reask_closer_m:
@@ -498,6 +538,55 @@ class RtnavPolicy:
         self._verdict(obj.id).asked_m = distance_m  # a provisional target is judged again within provisional_m
         self._accept(view, obj, distance_m, records, f"detector score {obj.score:.2f}", score=obj.score,
                      point=list(obj.goal) if obj.goal is not None else None)
+
+    def _judge_by_look(self, view: View, obj: m.MapObject, distance_m: float, recheck: bool,
+                       records: Records) -> bool:
+        """The look verifier on one confirmed candidate: a new look result (more views scored than
+        folded) is accepted, a rejection, or undecided. `look`: decides, returns False. `both`: True
+        when the newest look accepts (the VLM then decides), else False.
+
+        A provisional target within provisional_m waits for a view looked at from there; if none
+        comes in verify_deadline_s, the newest result is judged again (as the detector verifier
+        judges its score again), so a target whose best view never changes is not left provisional."""
+        cfg = self.cfg.verifier
+        assert isinstance(cfg, LookVerifier)
+        ls = view.look_scores.get(obj.id)
+        if ls is None or ls.label != obj.label:  # not looked at yet (or as another label)
+            return False
+        both = isinstance(cfg, BothVerifier)
+        new = ls.views > self.looked.get(obj.id, 0)
+        if not new:
+            if both:
+                return ls.score >= cfg.accept
+            if not recheck:
+                return False
+            since = self.recheck_since.setdefault(obj.id, view.now_s)
+            if view.now_s - since < self.cfg.verify_deadline_s:
+                return False
+        self.looked[obj.id] = ls.views
+        self.recheck_since.pop(obj.id, None)
+        s = round(ls.score, 3)
+        point = list(obj.goal) if obj.goal is not None else None
+        inputs = dict(look_score=s, views=ls.views, point=point)
+        if ls.score >= cfg.accept:
+            if both:
+                self._record(records, view, "look", f"look score {s:.2f}: to the VLM", object=obj.id, **inputs)
+                return True
+            self._verdict(obj.id).asked_m = distance_m  # a provisional target is judged again within provisional_m
+            self._accept(view, obj, distance_m, records, f"look score {s:.2f}", **inputs)
+            return False
+        v = self._verdict(obj.id)
+        if ls.score > cfg.reject:
+            self._record(records, view, "look_undecided", f"look score {s:.2f}", object=obj.id, **inputs)
+            return False
+        v.rejections += 1
+        reject = dict(object=obj.id, rejections=v.rejections, **inputs)
+        if self.target is not None and self.target.id == obj.id:  # a provisional target: back to exploring
+            self.accepted = None
+            self._enter(records, view, self._explore_state(view), "reject", f"look score {s:.2f}", **reject)
+        else:
+            self._record(records, view, "reject", f"look score {s:.2f}", **reject)
+        return False
 
     def _approach(self, view: View, ap: Approaching, records: Records) -> None:
         cfg = self.cfg

@@ -14,6 +14,10 @@ numbered panel per candidate frontier, drawn from the objects message's `looks`;
 picture (no row for the object, no looks, synonyms) carries zeros and `image: null`. Without the array every request
 is words only.
 
+The look verifiers (`policy: {verifier: {name: look}}` or `both`) read the looker stage's per-object
+results (`look_scores`, stages.verify: the CPU stand-in for the VLM looking at the crop); the port
+is then required, and `both` requires the VLM's rings too.
+
 Per episode it reports what only it knows (the VLM stage reports the calls, errors and latencies):
 `planner_requests` (requests sent, by kind), `planner_pictures` (of them, those that carried a picture,
 by kind) and `planner_ignored` (answers it could not use, by why:
@@ -42,13 +46,15 @@ from dataclasses import dataclass
 from typing import IO, Literal
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import BaseModel, Field, model_validator
 
+from pipeline.ports import Port
 from pipeline.stage import Inputs, Out, Outputs, Received, Stage, StageContext, StageParams
 from stages.common import messages as m
 from stages.planning.pictures import choose_picture, into, verify_picture
-from stages.planning.policy import PolicyConfig, Request, RtnavPolicy, View
+from stages.planning.policy import BothVerifier, LookVerifier, PolicyConfig, Request, RtnavPolicy, View
 from stages.planning.synonyms import VOCABULARIES, VocabularyRanker, vocabulary_of
+from stages.verify.messages import LOOK_SCORES
 
 IGNORED = ("choice_stale", "choice_ignored", "verdict_ignored", "synonyms_ignored")
 MAX_ROUNDS = 4  # blocking: decisions on one frame that may wait for answers (each round folds the last's)
@@ -85,8 +91,21 @@ class Waiting:
 class PlannerStage(Stage):
     Params = PlannerParams
     reads = {"state": m.STATE, "frontiers": m.FRONTIERS, "objects": m.OBJECTS, "nav_status": m.NAV_STATUS,
-             "vlm_answers": m.VLM_ANSWERS.optional()}
+             "vlm_answers": m.VLM_ANSWERS.optional(), "look_scores": LOOK_SCORES.optional()}
     writes = {"goal": m.GOAL, "vlm_requests": m.VLM_REQUESTS.optional(), "queries": m.QUERIES.optional()}
+
+    @classmethod
+    def ports(cls, params: BaseModel) -> tuple[dict[str, Port], dict[str, Port]]:
+        """The look verifiers read the looker stage's results: `look_scores` is then required (and
+        `both` asks the VLM too: its rings)."""
+        verifier = params.policy.verifier
+        if not isinstance(verifier, LookVerifier):
+            return cls.reads, cls.writes
+        reads = {**cls.reads, "look_scores": LOOK_SCORES.only(required=True)}
+        if isinstance(verifier, BothVerifier):
+            reads["vlm_answers"] = m.VLM_ANSWERS
+            return reads, {**cls.writes, "vlm_requests": m.VLM_REQUESTS}
+        return reads, cls.writes
 
     def setup(self, ctx: StageContext) -> None:
         p: PlannerParams = ctx.params
@@ -167,8 +186,11 @@ class PlannerStage(Stage):
         if ob is not None and ob.meta.index == s.index:
             objects, labels = ob.meta.objects, ob.meta.target_labels
         x, z, yaw, _ = (float(v) for v in state.arrays["pose"])
+        ls = inputs.get("look_scores")
+        looks = {o.id: o for o in ls.meta.objects} if ls is not None and ls.meta.index == s.index else {}
         return View(now_s, s.index, s.category, (x, z, yaw), frontiers, objects, labels,
-                    nav.meta if nav is not None and nav.meta.index == s.index else None, self._take_answers())
+                    nav.meta if nav is not None and nav.meta.index == s.index else None, self._take_answers(),
+                    looks)
 
     def _per_frame(self, inputs: Inputs, s: m.StateMeta, now_s: float) -> Outputs | None:
         """One decision per new mapper frame; while blocked, wait for its questions' answers."""
