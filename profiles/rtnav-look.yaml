@@ -1,0 +1,25 @@
+# RTNav with the look verifier: candidates are accepted by the detector's second, closer look (the
+# `looker` stage, stages.verify: the candidate's best view cropped around its expanded box and
+# re-detected at the reference runner's full 512 x 512 input), the CPU STAND-IN for "the VLM looks at
+# the crop". The VLM (Gemma 3 270M, as rtnav.yaml) still chooses the frontiers. `--set
+# stages.planner.params.policy.verifier.name=both` asks the VLM too, after the look accepts.
+#   python -m pipeline run profiles/rtnav-look.yaml --episodes data/objectnav/val_mini/val_mini.json.gz --limit 3
+extends: rtnav.yaml
+channels:
+  look_scores: {kind: slot, meta_max: 4096}  # every object looked at this episode (at most 32: < 3 KB)
+stages:
+  looker:
+    impl: stages.verify.stage:LookerStage
+    trigger: objects
+    budget_ms: 1000  # a look is one reference run (~0.3 s alone on this machine, more under the graph's load)
+    threads: 1
+    reads: [objects]
+    writes: [look_scores]
+    # niced: the detector, the control loop and the sim first (docs/agent.md, "The look": the blind gap)
+    params: {look: {runner: reference}, nice: 10}
+    restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
+  planner:
+    reads: [state, frontiers, objects, nav_status, vlm_answers, look_scores]
+    # the look's thresholds are the policy's provisional defaults (stages/planning/policy.py:
+    # LookVerifier), until `python -m stages.planning.calibrate` measures them
+    params: {policy: {verifier: {name: look}}}
