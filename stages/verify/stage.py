@@ -42,6 +42,9 @@ class LookerParams(StageParams):
     nice: int = Field(default=10, ge=0, le=19)
     min_interval_s: float = Field(default=0.0, ge=0)  # at most one look this often (the run's clock)
     max_views: int = Field(default=8, ge=1)  # views scored per object
+    # measurement only: look at the first carried candidate on every step, scored or not (the looker
+    # at its busiest: what it costs the detector at worst); its results are then not published
+    always: bool = False
 
 
 class LookerStage(Stage):
@@ -83,6 +86,9 @@ class LookerStage(Stage):
         if self.last_ns is not None and now - self.last_ns < self.p.min_interval_s * 1e9:
             return None
         pick = self._next(meta)
+        if pick is None and self.p.always:
+            self._busy(ob)
+            return None
         if pick is None:
             return None
         obj, bv = pick
@@ -98,6 +104,17 @@ class LookerStage(Stage):
         self.order.append(obj.id)
         return {"look_scores": Out({}, LookScoresMeta(index=meta.index, episode=meta.episode,
                                                       objects=self._results()))}
+
+    def _busy(self, ob) -> None:
+        """`always`: one more look at the first carried candidate (the score is thrown away)."""
+        o = next((o for o in ob.meta.objects if o.best_view is not None and o.best_view.row >= 0
+                  and o.label in self.labels.values()), None)
+        if o is None:
+            return
+        t0 = self.ctx.now_ns()
+        self.looker.score_view(np.asarray(ob.arrays["views"])[o.best_view.row], o.best_view.box, o.label)
+        self.walls_ms.append((self.ctx.now_ns() - t0) / 1e6)
+        self.last_ns = t0
 
     def _next(self, meta: m.ObjectsMeta) -> tuple[m.MapObject, m.BestView] | None:
         """The first carried candidate whose best view is not scored yet (the message's order: its priority)."""

@@ -77,3 +77,13 @@ def test_at_most_one_look_per_interval() -> None:
     a, b = candidate(1, frame_id=5, row=0), candidate(2, frame_id=6, row=1)
     assert st.step({"objects": objects_with_views([a, b], views())}) is not None
     assert st.step({"objects": objects_with_views([a, b], views())}) is None  # b waits for the interval
+
+
+def test_always_keeps_the_looker_busy_for_measurements() -> None:
+    st = stage(always=True)
+    st.looker.calls.clear()
+    a = candidate(1, frame_id=5, row=0)
+    assert st.step({"objects": objects_with_views([a], views())}) is not None
+    for _ in range(2):  # nothing new, looked at again all the same, nothing published
+        assert st.step({"objects": objects_with_views([a], views())}) is None
+    assert len(st.looker.calls) == 3
