@@ -219,7 +219,7 @@ class RtnavPolicy:
         self.accepted: Target | None = None
         self.nav_seen: tuple[int, str] | None = None
         self.queries_out: list[str] | None = None
-        self.looked: dict[int, int] = {}  # object id -> the look's views already folded
+        self.looked: dict[tuple[int, str], int] = {}  # (object id, label) -> the look's views already folded
         self.recheck_since: dict[int, float] = {}  # look: a provisional target within provisional_m since
 
     @property
@@ -554,7 +554,8 @@ class RtnavPolicy:
         if ls is None or ls.label != obj.label:  # not looked at yet (or as another label)
             return False
         both = isinstance(cfg, BothVerifier)
-        new = ls.views > self.looked.get(obj.id, 0)
+        key = (obj.id, obj.label)  # a relabelled object is looked at afresh (its views counted from 1)
+        new = ls.views > self.looked.get(key, 0)
         if not new:
             if both:
                 return ls.score >= cfg.accept
@@ -563,7 +564,7 @@ class RtnavPolicy:
             since = self.recheck_since.setdefault(obj.id, view.now_s)
             if view.now_s - since < self.cfg.verify_deadline_s:
                 return False
-        self.looked[obj.id] = ls.views
+        self.looked[key] = ls.views
         self.recheck_since.pop(obj.id, None)
         s = round(ls.score, 3)
         point = list(obj.goal) if obj.goal is not None else None

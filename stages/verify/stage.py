@@ -15,8 +15,8 @@ Each step (triggered by `objects`) takes the candidates the mapper carries a bes
 frame it has not scored yet, scores that one view, and publishes every object it has looked at this
 episode: its score across its views (`LookConfig.aggregate`), the view count, the newest view's
 score and frame. Per object at most `max_views` views are scored. A new episode (the objects'
-`index`) starts afresh. Labels outside CenterNet's (the `semantic` stand-in's categories) are not
-looked at (logged once).
+`index`) starts afresh, and so does an object the object graph relabels. Labels outside
+CenterNet's (the `semantic` stand-in's categories) are not looked at (logged once).
 
 Per episode in episodes.jsonl: `looks` (views scored) and `look_ms_p50`/`look_ms_p95` (wall time
 of a look).
@@ -130,6 +130,8 @@ class LookerStage(Stage):
                     self.skipped.add(o.label)
                     self.ctx.log.warning("look: %r is not a CenterNet label: not looked at", o.label)
                 continue
+            if self.labels.get(o.id, o.label) != o.label:  # relabelled by the object graph: a fresh look
+                self.seen.pop(o.id, None)
             done = self.seen.get(o.id, [])
             if len(done) >= self.p.max_views or any(f == bv.frame_id for f, _ in done):
                 continue

@@ -65,6 +65,13 @@ def test_undecided_waits_for_a_new_view_and_the_same_result_is_folded_once() -> 
     assert not kinds(p.tick(view(t + 0.1, [couch()], look(0.3, 1))))  # the same result: not folded again
     d = p.tick(view(t + 0.2, [couch()], look(ACCEPT, 2)))  # a new view, at the threshold: accepted
     assert kinds(d) == ["accept"] and p.target is not None
+    # relabelled (a target label still): its fresh look, views counted from 1, is folded
+    p, t = policy()
+    p.tick(view(t, [couch()], look(0.3, 2)))
+    sofa = couch().model_copy(update={"label": "sofa"})
+    d = p.tick(View(t + 1, 0, "couch", (0.0, 0.0, 0.0), FRONTIERS, [sofa], ["couch", "sofa"], None, [],
+                    look(0.3, 1, label="sofa")))
+    assert kinds(d) == ["look_undecided"]
 
 
 def test_rejections_count_and_blacklist_after_three() -> None:

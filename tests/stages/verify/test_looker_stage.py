@@ -52,6 +52,11 @@ def test_each_new_best_view_is_looked_at_once_one_a_step() -> None:
     o1 = next(o for o in st.step({"objects": objects_with_views([a2, b], views())})["look_scores"].meta.objects
               if o.id == 1)
     assert (o1.views, o1.view_score, o1.score, o1.frame_id) == (2, 0.05, 0.1, 9)
+    # relabelled by the object graph (a chair now, and the target's): looked at afresh as a chair
+    chair = a2.model_copy(update={"label": "chair"})
+    msg = objects_with_views([chair, b], views(), target_labels=("couch", "chair"))
+    o1 = next(o for o in st.step({"objects": msg})["look_scores"].meta.objects if o.id == 1)
+    assert (o1.label, o1.views) == ("chair", 1) and st.looker.calls[-1][2] == "chair"
 
 
 def test_only_carried_candidates_of_the_target_are_looked_at_and_a_new_episode_starts_afresh() -> None:
