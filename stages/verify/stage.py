@@ -42,8 +42,9 @@ class LookerParams(StageParams):
     nice: int = Field(default=10, ge=0, le=19)
     min_interval_s: float = Field(default=0.0, ge=0)  # at most one look this often (the run's clock)
     max_views: int = Field(default=8, ge=1)  # views scored per object
-    # measurement only: look at the first carried candidate on every step, scored or not (the looker
-    # at its busiest: what it costs the detector at worst); its results are then not published
+    # measurement only: a look on every step when there is nothing new to look at (at the first
+    # carried candidate, or, with none, at the middle of the first `views` row: a look's cost does not
+    # depend on the pixels), its score thrown away: the looker at its busiest, what it costs at worst
     always: bool = False
 
 
@@ -106,13 +107,15 @@ class LookerStage(Stage):
                                                       objects=self._results()))}
 
     def _busy(self, ob) -> None:
-        """`always`: one more look at the first carried candidate (the score is thrown away)."""
+        """`always`: one more look, its score thrown away."""
+        views = np.asarray(ob.arrays["views"])
         o = next((o for o in ob.meta.objects if o.best_view is not None and o.best_view.row >= 0
                   and o.label in self.labels.values()), None)
-        if o is None:
-            return
+        h, w = views.shape[1:3]
+        row, box, label = (0, (w / 4, h / 4, 3 * w / 4, 3 * h / 4), "chair") if o is None else (
+            o.best_view.row, o.best_view.box, o.label)
         t0 = self.ctx.now_ns()
-        self.looker.score_view(np.asarray(ob.arrays["views"])[o.best_view.row], o.best_view.box, o.label)
+        self.looker.score_view(views[row], box, label)
         self.walls_ms.append((self.ctx.now_ns() - t0) / 1e6)
         self.last_ns = t0
 

@@ -92,3 +92,5 @@ def test_always_keeps_the_looker_busy_for_measurements() -> None:
     for _ in range(2):  # nothing new, looked at again all the same, nothing published
         assert st.step({"objects": objects_with_views([a], views())}) is None
     assert len(st.looker.calls) == 3
+    assert st.step({"objects": objects_with_views([], views())}) is None  # no candidate: the middle of row 0
+    assert st.looker.calls[-1] == (11, (80.0, 60.0, 240.0, 180.0), "chair")
