@@ -545,9 +545,11 @@ class RtnavPolicy:
         folded) is accepted, a rejection, or undecided. `look`: decides, returns False. `both`: True
         when the newest look accepts (the VLM then decides), else False.
 
-        A provisional target within provisional_m waits for a view looked at from there; if none
-        comes in verify_deadline_s, the newest result is judged again (as the detector verifier
-        judges its score again), so a target whose best view never changes is not left provisional."""
+        A provisional target within provisional_m waits for a new look result (a view looked at
+        since it was accepted: the object's best view changes as it is seen better, from closer);
+        if none comes in verify_deadline_s, the newest result is judged again (as the detector
+        verifier judges its score again), so a target whose best view never changes is not left
+        provisional."""
         cfg = self.cfg.verifier
         assert isinstance(cfg, LookVerifier)
         ls = view.look_scores.get(obj.id)
