@@ -11,7 +11,9 @@ stages:
   looker:
     impl: stages.verify.stage:LookerStage
     trigger: objects
-    budget_ms: 1000  # a look is one reference run (~0.3 s alone on this machine, more under the graph's load)
+    # a look is one reference run (~0.3 s alone on this machine); niced under a loaded machine it waited
+    # up to 14 s, and a stage silent for 20 budgets is taken as hung: 2 s (hung after 40 s)
+    budget_ms: 2000
     threads: 1
     reads: [objects]
     writes: [look_scores]

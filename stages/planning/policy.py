@@ -95,10 +95,11 @@ class LookVerifier(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     name: Literal["look"] = "look"
-    # PROVISIONAL, from a small look at scores (19 objects of lit renders of scenes 101-102: true
-    # objects 0.02-0.65, wall crops and crops of another object at most 0.18; docs/agent.md "The
-    # look"): to be replaced by the calibrated ones of `python -m stages.planning.calibrate`
-    accept: float = Field(default=0.2, ge=0, le=1)
+    # PROVISIONAL, from a small look at scores (36 objects of lit renders of scenes 101-103: true
+    # objects 0.00-0.65, 15 of them at 0.2 or more; bare-wall crops at most 0.15, crops of another object
+    # scored as the candidate's label at most 0.20; docs/agent.md "The look"): to be replaced by
+    # the calibrated ones of `python -m stages.planning.calibrate`
+    accept: float = Field(default=0.22, ge=0, le=1)
     reject: float = Field(default=0.04, ge=0, le=1)
 
     @model_validator(mode="after")
