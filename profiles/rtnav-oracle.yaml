@@ -17,4 +17,5 @@ stages:
     latency: null
   planner:
     # the paper's thresholds, for a confident VLM; the synonyms step against the semantic detector's labels
-    params: {policy: {accept_p_yes: 0.9, reject_p_yes: 0.5}, synonyms: true}
+    # the oracle stand-in verifies (calibration set: precision 0.99, recall 0.97 at 0.9)
+    params: {policy: {verifier: {name: vlm}, accept_p_yes: 0.9, reject_p_yes: 0.5}, synonyms: true}

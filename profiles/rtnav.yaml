@@ -56,12 +56,17 @@ stages:
     # The synonyms step is off with Gemma 3 270M: measured on the six categories, it proposes
     # "mattress" for bed, then confirms "remote" as a tv (p_yes 0.59) and answers toilet with a list
     # that never closes (docs/agent.md). On with the oracle stand-in (rtnav-oracle.yaml).
-    # Gemma 3 270M (a base model, few-shot) separates true from false candidates by ~0.1 of p_yes
-    # (probe: true 0.60-0.71, false 0.47-0.59): the paper's 0.90 would accept nothing. Calibrated on
-    # 12 `val` episodes (docs/agent.md: calibrating the acceptance threshold): 33 verifications of 8
-    # objects, all true, the lowest best-p_yes of a true object 0.63; no false candidate came up, so
-    # 0.62 (the probe's) stays, just under it.
-    params: {policy: {accept_p_yes: 0.62, reject_p_yes: 0.56}, synonyms: false}
+    # Who accepts a candidate, chosen on the calibration set (`python -m stages.planning.calibrate`:
+    # 226 candidates CenterNet and the object graph propose on the 30 `val` scenes, 47 of them false;
+    # docs/agent.md, "Calibrating the verifiers"; docs/results/calibration): the detector's own best
+    # score, at 0.425, accepts with precision 0.91 [0.86, 0.94] and recall 0.91. Gemma 3 270M reads
+    # the words only and does not separate them: at its old 0.62 its precision is the base rate (0.79,
+    # 46 of 47 false ones accepted); at precision >= 0.9 (p_yes 0.72) its recall is 0.09. Its threshold
+    # stays calibrated for `--set stages.planner.params.policy.verifier.name=vlm` (an image-capable
+    # `openai` backend: calibrate it again). The VLM still chooses the frontiers.
+    params:
+      policy: {verifier: {name: detector, min_score: 0.425}, accept_p_yes: 0.72, reject_p_yes: 0.56}
+      synonyms: false
     restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
     latency: {lognormal: {median_ms: 0.75, sigma: 0.26, floor_ms: 0.3}}
   path:  # fast marching off the control loop: nav never waits for a plan (a long plan skips states)

@@ -20,7 +20,8 @@ stages:
     params: {fold: detections}
   planner:
     rate_hz: 30  # a timer, so that a blocked decision sees the answers come in
-    params: {per_frame: true, blocking: true, policy_clock: sim}  # timers on the world's time: sync counts actions
+    # timers on the world's time (sync counts actions); the VLM verifies (Gemma at its calibrated 0.72)
+    params: {per_frame: true, blocking: true, policy_clock: sim, policy: {verifier: {name: vlm}}}
   path:
     trigger: goal
     params: {per_frame: true}

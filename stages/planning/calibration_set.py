@@ -107,7 +107,7 @@ def target_labels(category: str) -> tuple[str, ...]:
 
 
 def scene_candidates(scene: Scene, episodes: list[Episode], detector: CenterNetDetector, camera: CameraConfig,
-                     frames: list[np.ndarray], starts: int = 4, wander: int = 4, seed: int = 0,
+                     frames: list[np.ndarray], starts: int = 4, wander: int = 12, seed: int = 0,
                      categories: tuple[str, ...] = CATEGORIES) -> list[Candidate]:
     """The scene's candidates for each category; their best views are appended to `frames`."""
     renderer = Renderer(scene, camera, threads=1, shading=LIT)

@@ -48,6 +48,7 @@ from pipeline.choice import Choice
 from stages.common import messages as m
 from stages.common.robot import heading_to, wrap
 from stages.planning.oscillation import OscillationConfig, OscillationWatchdog
+from stages.planning.questions import verify_question
 from stages.planning.state import (
     Approaching,
     Exploring,
@@ -95,12 +96,11 @@ class LookVerifier(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     name: Literal["look"] = "look"
-    # PROVISIONAL, from a small look at scores (36 objects of lit renders of scenes 101-103: true
-    # objects 0.00-0.65, 15 of them at 0.2 or more; bare-wall crops at most 0.15, crops of another object
-    # scored as the candidate's label at most 0.20; docs/agent.md "The look"): to be replaced by
-    # the calibrated ones of `python -m stages.planning.calibrate`
-    accept: float = Field(default=0.22, ge=0, le=1)
-    reject: float = Field(default=0.04, ge=0, le=1)
+    # calibrated (`python -m stages.planning.calibrate`, 226 candidates of 30 val scenes, expand 0.5):
+    # accept 0.18 is precision 0.90 [0.85, 0.94] at recall 0.78; at or under 0.02 are 0 of 179 true
+    # objects and 1 of 47 false ones (a rejection is rare: the look mostly accepts or waits)
+    accept: float = Field(default=0.18, ge=0, le=1)
+    reject: float = Field(default=0.02, ge=0, le=1)
 
     @model_validator(mode="after")
     def _reject_under_accept(self) -> LookVerifier:
@@ -429,10 +429,8 @@ class RtnavPolicy:
                 continue
             v.asked_views, v.asked_m = o.n_views, d
             others = self._nearby_labels(view, (o.centroid[0], o.centroid[2]), exclude=o.id)
-            desc = (f"a {o.label} (detector score {o.score:.2f}, seen in {o.n_views} views) {d:.1f} m away"
-                    + (f"; near it: {', '.join(others)}" if others else ""))
-            targets = set(view.target_labels)
-            competing = [lb for lb in dict.fromkeys([*o.other_labels, *others]) if lb not in targets and lb != o.label]
+            desc, competing = verify_question(o.label, o.score, o.n_views, d, others, o.other_labels,
+                                              set(view.target_labels))
             self._ask(requests, "verify", [desc], [o.goal], view.now_s + cfg.verify_deadline_s,
                       object_id=o.id, distance_m=d, competing=competing)
             asked.add(o.id)

@@ -4,8 +4,9 @@ verification"), pure (numpy, OpenCV, torch through the detector; no runtime).
 RTNav shows its VLM the candidate's best view with an expanded red box and asks whether it is the
 target. The VLM that runs on this CPU (Gemma 3 270M) reads words only, so it cannot look. The look
 is what this CPU can do instead: the detector itself takes a second, closer look. The candidate's
-box, expanded as the VLM's picture expands it (`stages.planning.pictures.expand_box`, `expand` of
-its width and height on each side), is cut from the frame and re-detected on its own, scaled up to
+box, expanded by `expand` of its width and height on each side (`pictures.expand_box`; 0.5, wider
+than the VLM picture's 0.15: chosen on the calibration set), is cut from the frame and re-detected
+on its own, scaled up to
 the runner's full input (512 x 512 for `reference`: the object then fills the input instead of
 tens of pixels of a 320 x 240 frame), and the label's channel of the class heatmap is read out
 (`centernet.query_readout`, at `floor`).
@@ -33,12 +34,13 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from stages.detect.configs import CenterNetConfig
-from stages.planning.pictures import EXPAND_FRACTION, expand_box
+from stages.planning.pictures import expand_box
 
 if TYPE_CHECKING:
     from stages.detect.centernet import CenterNetDetector
 
 Box = tuple[float, float, float, float]
+LOOK_EXPAND = 0.5
 # stages.detect.centernet.RUNNER_NAMES, read off the light config (checked equal by the tests), so
 # that validating a graph does not import torch
 RUNNER_NAMES: tuple[str, ...] = get_args(CenterNetConfig.model_fields["runner"].annotation)
@@ -50,7 +52,10 @@ class LookConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     runner: str = "reference"  # a CenterNet runner preset (centernet.RUNNER_NAMES)
-    expand: float = Field(default=EXPAND_FRACTION, ge=0, le=2)  # of the box's width/height, each side
+    # of the box's width/height, each side: 0.5, not the VLM picture's EXPAND_FRACTION (0.15), measured on
+    # the calibration set (226 val candidates): recall 0.78 against 0.65 at precision 0.90 (the object
+    # blown up to fill the input loses the context the detector needs)
+    expand: float = Field(default=LOOK_EXPAND, ge=0, le=2)
     floor: float = Field(default=0.02, ge=0, le=1)  # the readout's lowest peak counted (under it: 0)
     # a crop narrower or shorter than this grows about its centre (within the frame): a 10-px box
     # scaled 50 times shows the model blur, not an object

@@ -11,8 +11,8 @@ import torch
 from pipeline.errors import UserError
 from stages.detect.centernet import RUNNER_NAMES, CenterNetDetector
 from stages.planning.pictures import expand_box
+from stages.verify.look import LOOK_EXPAND, LookConfig, Looker, aggregate, crop_box
 from stages.verify.look import RUNNER_NAMES as LOOK_RUNNERS
-from stages.verify.look import LookConfig, Looker, aggregate, crop_box
 from tools.reference_check import load_fixtures
 
 # the reference runner's detections on the whole frame (threshold 0.1)
@@ -25,7 +25,7 @@ def test_the_config_names_the_detectors_runners_and_refuses_others() -> None:
     assert LOOK_RUNNERS == RUNNER_NAMES
     with pytest.raises(ValueError, match="runner"):
         LookConfig(runner="fastest")
-    assert LookConfig().expand == 0.15
+    assert LookConfig().expand == LOOK_EXPAND  # wider than the VLM picture's box: calibrated
 
 
 def test_the_crop_is_the_vlm_pictures_box_grown_to_a_minimum_side() -> None:
