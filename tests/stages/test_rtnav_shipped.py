@@ -1,6 +1,6 @@
 """The shipped agent itself (`profiles/rtnav.yaml`: CenterNet, the mapper, the planner, Gemma 3 270M),
 one short `real` episode under the supervisor: it must detect, ask the VLM, fold its answers and end
-with a reason. Whether it succeeds is not asserted (30 s of sim time: the spin takes 12 s, a `choose` answer
+with a reason. Whether it succeeds is not asserted (25 s of sim time: the spin takes 12 s, a `choose` answer
 comes about 2.5 s after each question, against a 4 s deadline); the stand-ins' test
 (test_rtnav_run.py) asserts that. On the wall clock: under a load of 13 on 2 cores here, the sim
 missed 70% of its ticks and Gemma's only answer expired; on a quiet machine it answers in time."""
@@ -31,7 +31,7 @@ def test_the_shipped_agent_detects_asks_folds_answers_and_ends_with_a_reason(tmp
     episodes = sorted(generate(seed=1, scenes=1, per_scene=10), key=lambda e: e.geodesic_distance)
     episode_file = str(write_split(tmp_path / "episodes", "val_mini", episodes[:1], list(TARGETS)))
     doc = load_doc(ROOT / "profiles" / "rtnav.yaml")
-    doc["stages"]["sim"]["params"]["max_episode_s"] = 30
+    doc["stages"]["sim"]["params"]["max_episode_s"] = 25
     p = Pipeline(tmp_path, doc, clock="real", extra=["--episodes", episode_file, "--limit", "1"])
     try:
         assert p.wait_exit(timeout=300) == 0, p.output
