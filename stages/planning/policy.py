@@ -524,7 +524,7 @@ class RtnavPolicy:
         v.accepted_at_m = distance_m
         provisional = distance_m >= self.cfg.provisional_m
         if self.accepted is None or self.accepted.obj.id == obj.id:
-            self.accepted = Target(obj, provisional)
+            self.accepted = Target(obj, provisional, obj.label)
         self._record(records, view, "accept", why, object=obj.id, provisional=provisional,
                      distance_m=round(distance_m, 2), **inputs)
 
@@ -601,6 +601,9 @@ class RtnavPolicy:
                         object=lost)
             return
         self.accepted.obj = cur
+        if self.accepted.provisional and cur.label not in view.target_labels:
+            self._drop_relabelled(view, records, cur)
+            return
         goal = cur.goal
         d = dist(view.pose[:2], goal)
         if self.goal.kind != "point" or dist((self.goal.x, self.goal.z), goal) > cfg.goal_moved_m:
@@ -614,15 +617,29 @@ class RtnavPolicy:
             return
         if self.accepted.provisional:
             return  # the re-verification within provisional_m decides
+        labels = dict(label=cur.label, accepted_label=self.accepted.label)  # the stop says both
         if d <= cfg.stop_radius_m:
-            self._stop(view, records, "found", f"within {d:.2f} m of the {cur.label}")
+            self._stop(view, records, "found", f"within {d:.2f} m of the {cur.label}", **labels)
             return
         if d <= cfg.stall_radius_m:
             ap.near_since = ap.near_since if ap.near_since is not None else view.now_s
             if view.now_s - ap.near_since >= cfg.stall_s:
-                self._stop(view, records, "found", f"stalled {d:.2f} m from the {cur.label}")
+                self._stop(view, records, "found", f"stalled {d:.2f} m from the {cur.label}", **labels)
         else:
             ap.near_since = None
+
+    def _drop_relabelled(self, view: View, records: Records, obj: m.MapObject) -> None:
+        """A provisional target the object graph's votes relabelled to none of the target's labels: it
+        is no candidate any more, so its check within provisional_m would never come and the approach
+        would run into the episode's budget. Back to exploring; its verdict is cleared (neither
+        accepted nor rejected), so it is verified afresh if its votes turn back to the target."""
+        v = self._verdict(obj.id)
+        v.accepted_at_m, v.asked_views, v.asked_m = None, 0, math.inf
+        was = self.accepted.label if self.accepted is not None else ""
+        self.accepted = None
+        self._enter(records, view, self._explore_state(view), "target_relabelled",
+                    f"relabelled {was} -> {obj.label} before its check within {self.cfg.provisional_m:g} m",
+                    object=obj.id, label=obj.label, accepted_label=was)
 
     def _give_up_target(self, view: View, records: Records, obj: m.MapObject, kind: str, why: str) -> None:
         """No way to the target (nav says so, or the robot got nowhere for a while): back to exploring,
@@ -645,14 +662,14 @@ class RtnavPolicy:
         v = self._verdict(obj.id)
         assert v.given_up is not None
         v.retried, v.rejections = True, v.given_up.rejections
-        self.accepted = Target(obj, v.given_up.provisional)
+        self.accepted = Target(obj, v.given_up.provisional, obj.label)
         self._enter(records, view, Approaching(self._watchdog(view)), "retry_target",
                     "explored: one more approach to a target given up", object=obj.id, label=obj.label)
         return True
 
-    def _stop(self, view: View, records: Records, reason: str, why: str) -> None:
+    def _stop(self, view: View, records: Records, reason: str, why: str, **inputs: Any) -> None:
         self._set_goal(view, "stop", reason)
-        self._enter(records, view, Stopped(reason), "stop", why, end_reason=reason)
+        self._enter(records, view, Stopped(reason), "stop", why, end_reason=reason, **inputs)
 
     # ---- requests ----------------------------------------------------------------------------------
     def _ask(self, requests: list[Request], kind: str, candidates: list[str], points: list[Point],

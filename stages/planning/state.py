@@ -89,6 +89,7 @@ class Target:
 
     obj: m.MapObject
     provisional: bool
+    label: str = ""  # its label when accepted (the object graph's votes may relabel it later)
 
 
 @dataclass

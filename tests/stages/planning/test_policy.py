@@ -350,3 +350,31 @@ def test_a_second_approach_starts_with_a_fresh_stall_timer() -> None:
     assert p.tick(view(t + 14, near, objects=[second])).goal.kind == "point"
     d = p.tick(view(t + 15.2, near, objects=[second]))  # its own 5 s near it
     assert d.goal.kind == "stop" and d.goal.reason == "found" and "stalled" in d.records[-1]["reason"]
+
+
+def test_a_provisional_target_relabelled_by_the_graph_is_dropped_and_verified_afresh_if_it_turns_back() -> None:
+    p = RtnavPolicy()
+    t = spun(p)
+    couch = obj(7, "couch", 0.0, -5.0)
+    (verify,) = verify_requests(p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[couch])))
+    p.tick(view(t + 0.1, frontiers=[(5.0, 0.0)], objects=[couch], answers=[answer(verify.id, "verify", p_yes=0.97)]))
+    assert p.target_provisional and p.phase == "approach"  # accepted from 5 m: checked again within 3 m
+    table = obj(7, "table", 0.0, -5.0)  # the same object, its votes now say table
+    d = p.tick(view(t + 1, pose=(0.0, -1.0, 0.0), frontiers=[(5.0, 0.0)], objects=[table]))
+    (rec,) = [r for r in d.records if r["kind"] == "target_relabelled"]
+    assert (rec["label"], rec["accepted_label"]) == ("table", "couch") and p.target is None and p.phase == "explore"
+    assert p.verdicts[7].rejections == 0 and p.verdicts[7].accepted_at_m is None  # neither rejected nor accepted
+    d = p.tick(view(t + 2, pose=(0.0, -2.5, 0.0), frontiers=[(5.0, 0.0)], objects=[couch]))
+    assert [r.object_id for r in verify_requests(d)] == [7]  # a couch again: asked afresh
+
+
+def test_a_stop_records_the_label_it_was_accepted_as_and_the_label_it_stops_at() -> None:
+    p = RtnavPolicy()
+    t = spun(p)
+    couch = obj(7, "couch", 0.0, -2.0)
+    (verify,) = verify_requests(p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[couch])))
+    p.tick(view(t + 0.1, frontiers=[(5.0, 0.0)], objects=[couch], answers=[answer(verify.id, "verify", p_yes=0.97)]))
+    assert not p.target_provisional
+    d = p.tick(view(t + 1, pose=(0.0, -1.8, 0.0), frontiers=[(5.0, 0.0)], objects=[obj(7, "bed", 0.0, -2.0)]))
+    (stop,) = [r for r in d.records if r["kind"] == "stop"]
+    assert (stop["label"], stop["accepted_label"], stop["end_reason"]) == ("bed", "couch", "found")
