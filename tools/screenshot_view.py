@@ -214,7 +214,16 @@ def main(argv: list[str] | None = None) -> int:
                  "--no-netns"]
         cmd = "ip link set lo up && exec " + " ".join(quote_sh(a) for a in inner)
         return subprocess.run(["unshare", "--net", "sh", "-c", cmd]).returncode
-    width, height = (int(v) for v in args.size.lower().split("x"))
+    try:
+        width, height = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        print(f"error: --size {args.size!r}: not WIDTHxHEIGHT", file=sys.stderr)
+        return 2
+    missing = [b for b in (args.chromium, "rerun") if shutil.which(b) is None and not Path(b).exists()]
+    if missing:
+        print(f"error: not found: {', '.join(missing)} (chromium: apt-get install chromium; rerun: the rerun-sdk "
+              "extra)", file=sys.stderr)
+        return 2
     files = [f.resolve() for f in args.rrd]
     with tempfile.TemporaryDirectory(prefix="screenshot-split-") as tmp:
         if args.last > 1:

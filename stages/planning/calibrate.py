@@ -112,7 +112,7 @@ def row(tp: int, fp: int, positives: int, **key: float) -> dict:
 
 def thresholds_of(scores: Sequence[Score]) -> list[float]:
     """Every distinct score (a threshold between two of them accepts what the upper one does)."""
-    return sorted({round(float(s), 4) for s in scores if s is not None})
+    return sorted({float(s) for s in scores if s is not None})
 
 
 def choose(rows: list[dict], precision: float) -> dict | None:
@@ -170,7 +170,10 @@ def print_verifier(name: str, rows: list[dict], chosen: dict | None, precision: 
 def score_all(verifiers: Sequence[str], cands: list[Candidate], frames: np.ndarray, cache: Path,
               log: Callable[[str], None]) -> dict[str, list[Score]]:
     """Each verifier's scores, from the set's cache when the set has not changed since."""
+    key = fingerprint(cache.parent)
     have = json.loads(cache.read_text()) if cache.exists() else {}
+    if have.get("fingerprint") != key:
+        have = {"fingerprint": key}
     need = {"vlm", "look"} if "both" in verifiers else set()
     out: dict[str, list[Score]] = {}
     for v in [*dict.fromkeys([*need, *verifiers])]:
@@ -178,6 +181,7 @@ def score_all(verifiers: Sequence[str], cands: list[Candidate], frames: np.ndarr
             continue
         if v in have and len(have[v]) == len(cands):
             out[v] = have[v]
+            log(f"{v}: scores from {cache} (the same set and verifiers' code)")
             continue
         t = time.monotonic()
         if v == "detector":
@@ -192,6 +196,21 @@ def score_all(verifiers: Sequence[str], cands: list[Candidate], frames: np.ndarr
         have[v] = out[v]
         cache.write_text(json.dumps(have) + "\n")
     return out
+
+
+def fingerprint(set_dir: Path) -> str:
+    """What the cached scores depend on: the set's candidates and the code and configs that score them."""
+    import hashlib
+
+    import stages.planning.questions as q
+    import stages.verify.look as look
+    import stages.vlm.backends.local as local
+    import stages.vlm.prompts as prompts
+
+    h = hashlib.sha256((set_dir / "candidates.jsonl").read_bytes())
+    for mod in (q, look, local, prompts):
+        h.update(Path(mod.__file__).read_bytes())
+    return h.hexdigest()[:16]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -177,6 +177,7 @@ def build_set(episodes: list[Episode], catalogue: list[Model], out_dir: Path, ru
         cands += scene_candidates(load_scene(sid, catalogue), by_scene[sid], detector, camera, frames,
                                   starts, wander, seed)
     out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "scores.json").unlink(missing_ok=True)  # scores of another set
     tmp = out_dir / "frames.tmp.npz"
     np.savez_compressed(tmp, frames=np.stack(frames) if frames else np.zeros((0, 240, 320, 3), np.uint8))
     tmp.replace(out_dir / "frames.npz")

@@ -635,6 +635,7 @@ class RtnavPolicy:
         accepted nor rejected), so it is verified afresh if its votes turn back to the target."""
         v = self._verdict(obj.id)
         v.accepted_at_m, v.asked_views, v.asked_m = None, 0, math.inf
+        self.looked = {k: n for k, n in self.looked.items() if k[0] != obj.id}  # the look's too
         was = self.accepted.label if self.accepted is not None else ""
         self.accepted = None
         self._enter(records, view, self._explore_state(view), "target_relabelled",

@@ -20,7 +20,7 @@ from tools.generate_episodes import TARGETS, generate
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).parents[2]
 END_REASONS = {"stop: found", "stop: explored", "timeout"}
-ANSWERED = {"accept", "reject", "choice_stale"}  # an answer with a p_yes or a choice (errors are not)
+ANSWERED = {"choice_stale"}  # an answer with a choice (errors are not); verdicts count only with a p_yes
 
 
 def rows(path: Path) -> list[dict]:
@@ -44,7 +44,8 @@ def test_the_shipped_agent_detects_asks_folds_answers_and_ends_with_a_reason(tmp
     assert sum(ep["planner_requests"].values()) >= 1, ep  # it asked
     decisions = rows(p.run_dir / "decisions.jsonl")
     folded = [d for d in decisions
-              if d["kind"] in ANSWERED or (d["kind"] == "frontier" and d["reason"] == "VLM choice")]
+              if d["kind"] in ANSWERED or (d["kind"] == "frontier" and d["reason"] == "VLM choice")
+              or (d["kind"] in ("accept", "reject") and "p_yes" in d)]
     assert folded, [d["kind"] for d in decisions]  # an answer of Gemma's reached the planner
     summary = json.loads((p.run_dir / "summary.json").read_text())
     assert summary["vlm_backend"] == "local" and summary["vlm_answered"] >= 1, summary

@@ -378,3 +378,18 @@ def test_a_stop_records_the_label_it_was_accepted_as_and_the_label_it_stops_at()
     d = p.tick(view(t + 1, pose=(0.0, -1.8, 0.0), frontiers=[(5.0, 0.0)], objects=[obj(7, "bed", 0.0, -2.0)]))
     (stop,) = [r for r in d.records if r["kind"] == "stop"]
     assert (stop["label"], stop["accepted_label"], stop["end_reason"]) == ("bed", "couch", "found")
+
+
+def test_the_detector_verifier_drops_a_relabelled_provisional_target_and_accepts_it_again_as_the_target() -> None:
+    from stages.planning.policy import DetectorVerifier
+
+    p = RtnavPolicy(PolicyConfig(verifier=DetectorVerifier(min_score=0.5)))
+    t = spun(p)
+    couch = obj(7, "couch", 0.0, -5.0)
+    d = p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[couch]))
+    assert [r["kind"] for r in d.records].count("accept") == 1 and p.target_provisional
+    d = p.tick(view(t + 1, pose=(0.0, -1.0, 0.0), frontiers=[(5.0, 0.0)], objects=[obj(7, "table", 0.0, -5.0)]))
+    assert "target_relabelled" in [r["kind"] for r in d.records] and p.target is None
+    d = p.tick(view(t + 2, pose=(0.0, -2.5, 0.0), frontiers=[(5.0, 0.0)], objects=[couch]))
+    assert [r["kind"] for r in d.records].count("accept") == 1 and p.target is not None  # within 3 m now
+    assert not p.target_provisional
