@@ -59,13 +59,13 @@ stages:
     # Who accepts a candidate, chosen on the calibration set (`python -m stages.planning.calibrate`:
     # 226 candidates CenterNet and the object graph propose on the 30 `val` scenes, 47 of them false;
     # docs/agent.md, "Calibrating the verifiers"; docs/results/calibration): the detector's own best
-    # score, at 0.425, accepts with precision 0.91 [0.86, 0.94] and recall 0.91. Gemma 3 270M reads
+    # score, at 0.424, accepts with precision 0.91 [0.86, 0.94] and recall 0.91. Gemma 3 270M reads
     # the words only and does not separate them: at its old 0.62 its precision is the base rate (0.79,
-    # 46 of 47 false ones accepted); at precision >= 0.9 (p_yes 0.72) its recall is 0.09. Its threshold
+    # 46 of 47 false ones accepted); at precision >= 0.9 (p_yes 0.72) its recall is 0.10. Its threshold
     # stays calibrated for `--set stages.planner.params.policy.verifier.name=vlm` (an image-capable
     # `openai` backend: calibrate it again). The VLM still chooses the frontiers.
     params:
-      policy: {verifier: {name: detector, min_score: 0.425}, accept_p_yes: 0.72, reject_p_yes: 0.56}
+      policy: {verifier: {name: detector, min_score: 0.424}, accept_p_yes: 0.72, reject_p_yes: 0.56}
       synonyms: false
     restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
     latency: {lognormal: {median_ms: 0.75, sigma: 0.26, floor_ms: 0.3}}

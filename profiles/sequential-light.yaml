@@ -20,4 +20,4 @@ stages:
     trigger: objects
     reads: [state, frontiers, objects, nav_status]
     writes: [goal]
-    params: {blocking: false, policy: {verifier: {name: detector, min_score: 0.425}, ask_choose: false}}
+    params: {blocking: false, policy: {verifier: {name: detector, min_score: 0.424}, ask_choose: false}}

@@ -97,9 +97,10 @@ class LookVerifier(BaseModel):
 
     name: Literal["look"] = "look"
     # calibrated (`python -m stages.planning.calibrate`, 226 candidates of 30 val scenes, expand 0.5):
-    # accept 0.18 is precision 0.90 [0.85, 0.94] at recall 0.78; at or under 0.02 are 0 of 179 true
-    # objects and 1 of 47 false ones (a rejection is rare: the look mostly accepts or waits)
-    accept: float = Field(default=0.18, ge=0, le=1)
+    # accept 0.177 is precision 0.90 [0.85, 0.94] at recall 0.79; at or under 0.02 are 0 of 179 true
+    # objects and 1 of 47 false ones (a rejection is rare: the look mostly accepts or waits). Scored on
+    # one best view per object; the agent takes the max over up to 8: precision there is at most this
+    accept: float = Field(default=0.177, ge=0, le=1)
     reject: float = Field(default=0.02, ge=0, le=1)
 
     @model_validator(mode="after")

@@ -53,7 +53,8 @@ class LookConfig(BaseModel):
 
     runner: str = "reference"  # a CenterNet runner preset (centernet.RUNNER_NAMES)
     # of the box's width/height, each side: 0.5, not the VLM picture's EXPAND_FRACTION (0.15), measured on
-    # the calibration set (226 val candidates): recall 0.78 against 0.65 at precision 0.90 (the object
+    # the calibration set (226 val candidates): recall 0.78 against 0.65 at precision 0.90 (the variants
+    # side by side, before the final run's 0.79) (the object
     # blown up to fill the input loses the context the detector needs)
     expand: float = Field(default=LOOK_EXPAND, ge=0, le=2)
     floor: float = Field(default=0.02, ge=0, le=1)  # the readout's lowest peak counted (under it: 0)
