@@ -29,6 +29,8 @@ ALLOWED = {  # file -> why its matches are not a lockstep hazard
     "stages/ros2/node.py": "ROS stamps are wall time: the bridges are wall_clock_only",
     "stages/ros2/stage.py": "RobotBridgeStage is wall_clock_only",
     "stages/ros2/sim_bridge.py": "SimBridgeStage is wall_clock_only",
+    "stages/planning/calibrate.py": "an offline tool, never a stage's step: the calibration's own timings",
+    "stages/planning/calibration_set.py": "an offline tool, never a stage's step: generators seeded by the set",
     "stages/sim/lighting.py": "a seeded generator at setup: the baked lighting of a scene",
     "stages/sim/render.py": "a seeded noise texture made at setup; a frame's window into it is keyed by its pose",
     "stages/sim/patterns.py": "seeded textures made at setup",
