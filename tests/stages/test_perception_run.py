@@ -21,6 +21,10 @@ def episode_file(tmp_path_factory: pytest.TempPathFactory) -> str:
     return str(write_split(out, "val_mini", generate(seed=9, scenes=1, per_scene=2), list(TARGETS)))
 
 
+# `make test-long`: the shipped agent's test (test_rtnav_shipped.py) runs the same CenterNet and mapper
+# under the supervisor, its detections reaching the object graph, in the suite's 15 minutes (this one,
+# a whole `sync` episode, took 94 s of them on CI's machine)
+@pytest.mark.long
 def test_perception_graph_detects_and_maps_while_the_oracle_drives(tmp_path: Path, episode_file: str) -> None:
     """CenterNet, the graph's default; the `semantic` stand-in runs under the supervisor in the
     agent's tests (tests/stages/test_rtnav_run.py, profiles/rtnav-oracle.yaml)."""

@@ -50,5 +50,9 @@ def test_the_shipped_agent_detects_asks_folds_answers_and_ends_with_a_reason(tmp
     summary = json.loads((p.run_dir / "summary.json").read_text())
     assert summary["vlm_backend"] == "local" and summary["vlm_answered"] >= 1, summary
     profile = json.loads((p.run_dir / "profile.json").read_text())
-    vlm = profile["stages"]["vlm"] if "stages" in profile else profile["vlm"]
+    stages = profile["stages"]
+    vlm = stages["vlm"]
     assert vlm["steps"] > 0 and "budget_misses" in vlm, vlm
+    assert all(stages[s]["restarts"] == 0 for s in ("detector", "mapper", "planner", "vlm")), stages
+    (graph,) = rows(p.run_dir / "objects.jsonl")
+    assert graph["index"] == 0 and graph["detection_messages"] > 0, graph  # detections reached the object graph
