@@ -170,8 +170,9 @@ class SimStage(Stage):
         metrics = self.sim.score(completion)
         self.results.append(metrics)
         truth = self._truth()  # where the goals were: for calibrating a verifier on this run
-        self.ctx.write_record("episodes", self.index, {**metrics.to_json(), "goal_objects": truth.objects,
-                                                        "goal_radius_m": truth.radius_m})
+        # actions: the discrete commands taken (0 for an agent that drives by velocities), per-action rates
+        self.ctx.write_record("episodes", self.index, {**metrics.to_json(), "actions": self.actions,
+                                                        "goal_objects": truth.objects, "goal_radius_m": truth.radius_m})
         self._write_results()
         if self.pos + 1 >= len(self.episodes):
             self.ctx.finish(f"{len(self.results)} episodes done")

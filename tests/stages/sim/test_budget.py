@@ -51,6 +51,8 @@ def test_the_action_budget_ends_with_an_implicit_stop(episode_file: str, tmp_pat
     s.step({"cmd": turn(2)})
     (r,) = s.results
     assert r.end_reason == "timeout" and r.success is at_goal and (r.dtg_m <= 0.1) is at_goal
+    (row,) = [r for table, r in s.ctx.rows if table == "episodes"]
+    assert row["actions"] == 2  # the discrete actions taken: the eval's detections per action
 
 
 def test_in_sync_the_steps_of_actions_do_not_spend_the_time_limit(episode_file: str, tmp_path: Path) -> None:
