@@ -3,11 +3,14 @@ is committed beside the document that quotes it, with where it came from.
 
     python -m tools.keep_results NAME -- python -m bench.transport --seconds 3
     python -m tools.keep_results NAME -- python -m pipeline run profiles/rtnav.yaml --episodes F --out runs/x
+    python -m tools.keep_results NAME --eval runs/eval-test   # an eval folder, run on its own (hours)
 
 Kept: `output.txt` (what the command printed, progress lines aside), and for a `pipeline run` its
 run folder's small files (`summary.json`, `episodes.jsonl`, `profile.json`, `graph.yaml`, a lockstep
 run's `lockstep.json`, and `decisions.jsonl` when under 2 MB); `provenance.json` says the commit (and whether
 the tree had uncommitted changes), the machine, the command, the date and how long it took.
+With `--eval DIR`: an eval folder's `eval.json` (its command, commit and machine), `table.json`,
+`report.md` with its PNGs and their JSON, and per run its marker and small files, and the episode pictures.
 """
 
 from __future__ import annotations
@@ -77,10 +80,39 @@ def keep(name: str, command: list[str], root: Path = ROOT) -> Path:
     return out
 
 
+EVAL_TOP = ("eval.json", "table.json", "report.md")
+
+
+def keep_eval(name: str, folder: Path, root: Path = ROOT) -> Path:
+    """Copy an eval folder's small files (same layout) to docs/results/NAME; returns it."""
+    src = folder if folder.is_absolute() else root / folder
+    if not (src / "eval.json").is_file():
+        raise SystemExit(f"keep_results: {folder}: no eval.json (not an eval folder)")
+    out = root / "docs" / "results" / name
+    if out.exists():
+        shutil.rmtree(out)
+    wanted = [src / f for f in EVAL_TOP] + sorted(src.glob("*.png")) + sorted(src.glob("*.json"))
+    for cell in sorted(p for p in src.glob("*/*") if p.is_dir()):
+        wanted += sorted(cell.glob("r[0-9]*.json")) + sorted(cell.glob("episodes/*.png"))
+        for run in sorted(p for p in cell.glob("r[0-9]*") if p.is_dir()):
+            wanted += [run / f for f in RUN_FILES]
+            wanted += [f for f in (run / g for g in LARGER) if f.is_file() and f.stat().st_size <= MAX_LARGER]
+    for f in dict.fromkeys(wanted):
+        if f.is_file():
+            rel = f.relative_to(src)
+            (out / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(f, out / rel)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if len(argv) == 3 and argv[1] == "--eval":
+        out = keep_eval(argv[0], Path(argv[2]))
+        print(f"{out.relative_to(ROOT)}: {sum(1 for f in out.rglob('*') if f.is_file())} files")
+        return 0
     if "--" not in argv:
-        print("usage: python -m tools.keep_results NAME -- COMMAND ...", file=sys.stderr)
+        print("usage: python -m tools.keep_results NAME -- COMMAND ... | NAME --eval DIR", file=sys.stderr)
         return 2
     split = argv.index("--")
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -5,7 +5,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from tools.keep_results import keep
+import pytest
+
+from tools.keep_results import keep, keep_eval
 
 
 def test_a_run_folders_files_are_kept_with_their_provenance(tmp_path: Path) -> None:
@@ -19,3 +21,27 @@ def test_a_run_folders_files_are_kept_with_their_provenance(tmp_path: Path) -> N
     prov = json.loads((out / "provenance.json").read_text())
     assert prov["command"].startswith("python -c") and prov["exit_code"] == 0
     assert prov["files"] == ["output.txt", "summary.json"] and "vCPU" in prov["machine"]
+
+
+def test_an_eval_folders_small_files_are_kept_in_its_layout(tmp_path: Path) -> None:
+    src = tmp_path / "runs" / "eval"
+    run = src / "rtnav" / "real" / "r0000"
+    (run / "records").mkdir(parents=True)
+    (src / "rtnav" / "real" / "episodes").mkdir()
+    for f, text in [("eval.json", "{}"), ("table.json", "{}"), ("report.md", "# t"), ("sr_budget.png", "png"),
+                    ("sr_budget.json", "[]"), ("rtnav/real/r0000.json", "{}"), ("rtnav/real/r0000.log", "log"),
+                    ("rtnav/real/episodes/0-1.png", "png"), ("rtnav/real/r0000/summary.json", "{}"),
+                    ("rtnav/real/r0000/episodes.jsonl", ""), ("rtnav/real/r0000/trace.json", "{}"),
+                    ("rtnav/real/r0000/records/sim.jsonl", "")]:
+        (src / f).write_text(text)
+    (run / "decisions.jsonl").write_bytes(b"x" * (3 << 20))  # over 2 MB: stays behind
+    out = keep_eval("ev", Path("runs/eval"), root=tmp_path)
+    kept = sorted(str(f.relative_to(out)) for f in out.rglob("*") if f.is_file())
+    assert kept == ["eval.json", "report.md", "rtnav/real/episodes/0-1.png", "rtnav/real/r0000.json",
+                    "rtnav/real/r0000/episodes.jsonl", "rtnav/real/r0000/summary.json", "sr_budget.json",
+                    "sr_budget.png", "table.json"]
+
+
+def test_a_folder_without_eval_json_is_refused_in_one_line(tmp_path: Path) -> None:
+    with pytest.raises(SystemExit, match=r"runs/x: no eval.json"):
+        keep_eval("ev", Path("runs/x"), root=tmp_path)
