@@ -28,6 +28,10 @@ def plot_time_breakdown(data: dict[str, dict[str, float | None]], path: Path) ->
         values = [data[k].get(part) or 0.0 for k in labels]
         ax.bar(labels, values, bottom=bottom, label=part[:-2], color=color)
         bottom = [b + v for b, v in zip(bottom, values, strict=True)]
+    still = [(k, data[k].get("stationary_s")) for k in labels]
+    if any(v is not None for _, v in still):  # the paper's idle overlaps the three: a mark, not a bar
+        ax.scatter([k for k, v in still if v is not None], [v for _, v in still if v is not None], marker="_",
+                   s=600, linewidths=2, color="black", label="stationary (the paper's idle)", zorder=3)
     ax.set_ylabel("seconds per episode (mean)")
     ax.set_title("time breakdown")
     ax.legend()

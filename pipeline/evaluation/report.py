@@ -100,7 +100,7 @@ def figures(cells: Cells, t: dict[str, Any]) -> dict[str, Any]:
     """The data behind each plot, keyed `agent mode`."""
     live = {f"{n} {m}": c for n, modes in cells.items() for m, c in modes.items() if c is not None}
     breakdown = {k: {p: _cell(t, k.rsplit(" ", 1)[0], k.rsplit(" ", 1)[1])[p]["value"]
-                     for p in ("drive_s", "turn_s", "idle_s", "completion_s")} for k in live}
+                     for p in ("drive_s", "turn_s", "idle_s", "stationary_s", "completion_s")} for k in live}
     gaps = {k: c.gap_hist for k, c in live.items()}
     sr = {k: [sum(bool(r.get("success")) and float(r.get("completion_s", 0)) <= b for r in c.rows) / len(c.rows)
               if c.rows else None for b in BUDGETS_S] for k, c in live.items()}
@@ -183,10 +183,11 @@ def render(t: dict[str, Any], figs: dict[str, Any], metas: list[dict[str, Any]],
              "(or no episode finished).", "", "## Table I", "", *table_one(t), "",
              "## Agents on the same episodes", "", *pairs_table(t), "",
              "## Time breakdown (mean seconds per episode)", "",
-             "idle: sim time with no motion commanded (the sim's `idle_s`; the paper counts the pose "
-             "stationary, which also holds a robot pushing against a wall); drive: forward; turn: in place.", "",
+             "drive: forward; turn: in place; idle: no motion commanded (the sim's `idle_s`; the three add up "
+             "to the episode); stationary: the pose did not change, the paper's idle (it also counts a robot "
+             "pushing against a wall; \"-\" for runs from before the sim counted it).", "",
              *per_cell_table(t, [("drive_s", "drive s", 1, 1), ("turn_s", "turn s", 1, 1), ("idle_s", "idle s", 1, 1),
-                                 ("completion_s", "completion s", 1, 1)]), "",
+                                 ("stationary_s", "stationary s", 1, 1), ("completion_s", "completion s", 1, 1)]), "",
              "![time breakdown](time_breakdown.png)", "",
              "## Detection", "",
              "Frames the detector processed per second of the episode's own time (`detector_frames` / "

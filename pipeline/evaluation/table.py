@@ -2,7 +2,7 @@
 
     agents.NAME.MODE       episodes, success_rate (Wilson), the means (bootstrap): spl, dtg, sct,
                            sct_turn_aware, detection_fps (detector frames / completion_s),
-                           detections_per_action, idle_s, drive_s, turn_s, completion_s,
+                           detections_per_action, idle_s, drive_s, turn_s, stationary_s, completion_s,
                            blind_gap_p95_ms; null for a mode the agent has not
     agents.NAME.real_minus_sync   sr_diff, spl_diff, dtg_diff on the episodes both modes finished
     pairs.A/B.MODE         A against B on the episodes both finished: sr_diff, spl_diff (A - B),
@@ -58,6 +58,7 @@ MEANS: dict[str, Callable[[Row], float | None]] = {
     "spl": _field("spl"), "dtg": _field("dtg_m"), "sct": _field("sct"), "sct_turn_aware": _field("sct_turn_aware"),
     "detection_fps": _frames_per_second, "detections_per_action": _per_action,
     "idle_s": _field("idle_s"), "drive_s": _field("drive_s"), "turn_s": _field("turn_s"),
+    "stationary_s": _field("stationary_s"),
     "completion_s": _field("completion_s"), "blind_gap_p95_ms": _field("detector_blind_gap_p95_ms"),
 }
 DIFFS = {"sr_diff": _success, "spl_diff": MEANS["spl"], "dtg_diff": MEANS["dtg"], "sct_diff": MEANS["sct"]}

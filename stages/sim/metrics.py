@@ -92,6 +92,7 @@ class EpisodeMetrics:
     idle_s: float = 0.0  # sim time with no motion commanded
     drive_s: float = 0.0  # ... driving forward
     turn_s: float = 0.0  # ... turning or tilting in place
+    stationary_s: float = 0.0  # sim time the pose did not change: the seed paper's idle
     end_reason: str = ""  # "stop" (with the agent's reason: "stop: found", "stop: explored"), "timeout"
     # detection_fps, vlm_calls, ...: the stages that know them add them to the run's episodes.jsonl
 
@@ -102,7 +103,8 @@ class EpisodeMetrics:
 def score_episode(*, episode_id: str, scene_id: str, object_category: str, called_stop: bool, dtg_m: float,
                   success_distance: float, d0: float, path_m: float, completion_s: float, collisions: int,
                   t_star_turn_aware_s: float, idle_s: float = 0.0, drive_s: float = 0.0,
-                  turn_s: float = 0.0, end_reason: str = "", timed_out: bool = False) -> EpisodeMetrics:
+                  turn_s: float = 0.0, end_reason: str = "", timed_out: bool = False,
+                  stationary_s: float = 0.0) -> EpisodeMetrics:
     """Success is Stop called with DTG below the success distance (habitat-lab's definition). An
     episode that ran out of budget ends with an implicit STOP (`timed_out`), as the seed paper's
     reference implementation scores it: a robot already within the success distance succeeds."""
@@ -110,7 +112,8 @@ def score_episode(*, episode_id: str, scene_id: str, object_category: str, calle
     t_ref = t_star_reference(d0)
     return EpisodeMetrics(episode_id, scene_id, object_category, ok, spl(ok, d0, path_m), dtg_m,
                           sct(ok, completion_s, t_ref), sct(ok, completion_s, t_star_turn_aware_s), completion_s,
-                          path_m, collisions, t_ref, t_star_turn_aware_s, idle_s, drive_s, turn_s, end_reason)
+                          path_m, collisions, t_ref, t_star_turn_aware_s, idle_s, drive_s, turn_s, stationary_s,
+                          end_reason)
 
 
 def aggregate(results: Sequence[EpisodeMetrics]) -> dict[str, float | int]:

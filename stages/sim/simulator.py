@@ -78,6 +78,7 @@ class Simulator:
         self.collisions = 0
         self.steps = 0
         self.idle_s = self.drive_s = self.turn_s = 0.0
+        self.stationary_s = 0.0  # the seed paper's idle: the pose did not change (pushing a wall counts)
         self.called_stop = False
         self.timed_out = False
         self.end_reason = ""
@@ -102,7 +103,10 @@ class Simulator:
     def apply(self, cmd: Command, in_action: bool = False) -> bool:
         """One fixed step with `cmd` (`in_action`: a step of a discrete action's primitive); True if
         the motion was blocked (a collision)."""
+        before = self.pose
         self.pose, collided, moved = step(self.pose, cmd, self.grid, DT)
+        if moved < 1e-4 and self.pose.yaw == before.yaw and self.pose.pitch == before.pitch:
+            self.stationary_s += DT  # (a blocked move that creeps under 0.1 mm is no motion)
         self.sim_time += DT
         if self.action_time_counts or not in_action:
             self.budget_s += DT
@@ -137,5 +141,6 @@ class Simulator:
                              completion_s=completion_s, collisions=self.collisions,
                              t_star_turn_aware_s=self.t_star_turn, idle_s=round(self.idle_s, 3),
                              drive_s=round(self.drive_s, 3), turn_s=round(self.turn_s, 3),
+                             stationary_s=round(self.stationary_s, 3),
                              end_reason=self.end_reason or ("timeout" if self.timed_out else ""),
                              timed_out=self.timed_out and not self.called_stop)

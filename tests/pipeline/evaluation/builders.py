@@ -59,7 +59,8 @@ def row(i: int, success: bool, sct: float = 0.0, spl: float = 0.0, fps: float | 
         completion_s: float = 100.0, category: str = "chair", scene: str = "rtnav/gen-1", **extra: Any) -> dict:
     r = {"episode_id": f"0-{i}", "scene_id": scene, "object_category": category, "success": success, "spl": spl,
          "dtg_m": 0.05 if success else 2.0, "sct": sct, "sct_turn_aware": sct * 0.9, "completion_s": completion_s,
-         "idle_s": 10.0, "drive_s": 60.0, "turn_s": 30.0, "end_reason": "stop: found" if success else "timeout",
+         "idle_s": 10.0, "drive_s": 60.0, "turn_s": 30.0, "stationary_s": 12.0,
+         "end_reason": "stop: found" if success else "timeout",
          **extra}
     if fps is not None:  # as the detect stage reports it (frames over its stamps' span: about completion_s)
         r["detector_frames"] = round(fps * completion_s)

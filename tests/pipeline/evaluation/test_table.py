@@ -27,6 +27,7 @@ def test_cells_and_pairs(tmp_path: Path) -> None:
     assert a["success_rate"]["value"] == 0.75 and a["success_rate"]["ci95"] == [round(w.lo, 6), round(w.hi, 6)]
     assert a["sct"]["value"] == pytest.approx(0.375) and a["sct"]["ci95"][0] <= 0.375 <= a["sct"]["ci95"][1]
     assert a["detection_fps"]["value"] == 8.0 and a["drive_s"]["value"] == 60.0 and a["idle_s"]["n"] == 4
+    assert a["stationary_s"]["value"] == 12.0
     assert a["detections_per_action"]["value"] is None  # the sim records no `actions`
     assert t["agents"]["rtnav"]["sync"] is None and "real_minus_sync" not in t["agents"]["rtnav"]
     # seq's own drop from sync to real, paired on its 5 episodes

@@ -73,3 +73,17 @@ def test_in_sync_the_steps_of_actions_do_not_spend_the_time_limit(episode_file: 
     for _ in range(31):  # velocity commands spend the time limit
         sim.apply(Command(w=0.5))
     assert sim.done
+
+
+def test_stationary_time_is_the_papers_idle_a_blocked_push_included(episode_file: str, tmp_path: Path) -> None:
+    s = SimStage.for_test({"episodes": episode_file, "width": 32, "height": 24}, {"P": 256}, clock="sync",
+                          rate_hz=30, run_dir=tmp_path)
+    sim = s.sim
+    for cmd in [Command()] * 30 + [Command(w=0.5)] * 30:  # 1 s idle, 1 s turning
+        sim.apply(cmd)
+    sim.pose = Pose(-100.0, -100.0, 0.0, 0.0)  # off the grid: every forward move is blocked
+    for _ in range(30):
+        sim.apply(Command(v=0.25))
+    m = sim.score(sim.sim_time)
+    assert (m.idle_s, m.turn_s, m.drive_s) == pytest.approx((1.0, 1.0, 1.0), abs=1e-6)
+    assert m.stationary_s == pytest.approx(2.0, abs=1e-6)  # the idle second and the blocked push

@@ -51,6 +51,7 @@ def test_oracle_solves_every_episode(episodes) -> None:
         run_oracle(sim)
         m = sim.score(sim.sim_time)
         assert m.idle_s + m.drive_s + m.turn_s == pytest.approx(sim.sim_time, abs=0.01)
+        assert m.idle_s - 0.01 <= m.stationary_s < sim.sim_time  # every idle step, and no moving one, is still
         assert m.drive_s > 0 and m.drive_s >= m.path_m / sim.limits.v_max - 0.05  # never faster than 0.25 m/s
         results.append(m)
     agg = aggregate(results)
