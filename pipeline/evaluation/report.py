@@ -191,8 +191,9 @@ def render(t: dict[str, Any], figs: dict[str, Any], metas: list[dict[str, Any]],
              "![time breakdown](time_breakdown.png)", "",
              "## Detection", "",
              "Frames the detector processed per second of the episode's own time (`detector_frames` / "
-             "`completion_s`: sim seconds in sync, the clock's in real), per discrete action (needs the sim's "
-             "`actions` in the episode row: \"-\" where it is not recorded), and the p95 of the detector's "
+             "`completion_s`: sim seconds in sync, the clock's in real), per discrete action (the sim's "
+             "`actions`: \"-\" for an agent that drives by velocities, or a run from before the sim counted them), "
+             "and the p95 of the detector's "
              "blind gap (ms between distinct frames).", "",
              *per_cell_table(t, [("detection_fps", "frames/s", 1, 2), ("detections_per_action", "frames/action", 1, 2),
                                  ("blind_gap_p95_ms", "blind gap p95 ms", 1, 0)]), "",
