@@ -159,6 +159,7 @@ class SimStage(Stage):
         self.cmd_ns = 0  # when the held velocity command was written
         self.stale_cmd = False
         self.actions = 0
+        self.by_velocity = False  # a velocity command came: `actions` is no measure of this agent's steps
         self.publish_path = True
         self.fresh = True  # a new episode's first state goes out without waiting for a command
         self.collided = False
@@ -170,8 +171,10 @@ class SimStage(Stage):
         metrics = self.sim.score(completion)
         self.results.append(metrics)
         truth = self._truth()  # where the goals were: for calibrating a verifier on this run
-        # actions: the discrete commands taken (0 for an agent that drives by velocities), per-action rates
-        self.ctx.write_record("episodes", self.index, {**metrics.to_json(), "actions": self.actions,
+        # actions: the discrete commands taken (None for an agent that drove by velocities: its STOP is one), for
+        # the eval's per-action rates
+        actions = None if self.by_velocity else self.actions
+        self.ctx.write_record("episodes", self.index, {**metrics.to_json(), "actions": actions,
                                                         "goal_objects": truth.objects, "goal_radius_m": truth.radius_m})
         self._write_results()
         if self.pos + 1 >= len(self.episodes):
@@ -226,6 +229,7 @@ class SimStage(Stage):
             return False
         lim = self.limits
         self.primitive = None
+        self.by_velocity = True
         self.command = Command(min(max(v, 0.0), lim.v_max), min(max(w, -lim.w_max), lim.w_max),
                                min(max(pr, -lim.w_max), lim.w_max))
         return True

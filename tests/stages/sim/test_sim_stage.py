@@ -23,8 +23,9 @@ def episode_file(tmp_path_factory: pytest.TempPathFactory) -> str:
     return str(write_split(out, "val_mini", generate(seed=9, scenes=1, per_scene=2), list(TARGETS)))
 
 
-def cmd(step: int, v: float = 0.25, w: float = 0.0, action: str | None = None, reason: str = "", age_s: float = 0.0):
-    msg = received({"cmd": np.array([v, w, 0.0])}, m.CmdMeta(step=step, index=0, action=action, reason=reason))
+def cmd(step: int, v: float = 0.25, w: float = 0.0, action: str | None = None, reason: str = "", age_s: float = 0.0,
+        index: int = 0):
+    msg = received({"cmd": np.array([v, w, 0.0])}, m.CmdMeta(step=step, index=index, action=action, reason=reason))
     msg.write_ns -= int(age_s * 1e9)
     return msg
 
@@ -62,6 +63,19 @@ def test_stop_with_a_reason_and_a_sync_budget_of_actions(episode_file: str, tmp_
     assert s.results[-1].end_reason == "timeout" and s.index == 1  # three actions and the episode is over
     rows = [r for t, r in s.ctx.rows if t == "episodes"]
     assert [r["key"] for r in rows] == [0] and rows[0]["end_reason"] == "timeout"
+    assert rows[0]["actions"] is None  # it also drove by velocity: its actions say nothing of its steps
+
+
+def test_a_velocity_agent_has_no_action_count_and_its_stop_is_none(episode_file: str, tmp_path: Path) -> None:
+    s = sim(episode_file, tmp_path)
+    s.step({"cmd": None})
+    s.step({"cmd": cmd(1, w=0.5)})
+    s.step({"cmd": cmd(2, action="STOP", reason="found")})
+    s.step({"cmd": None})
+    s.step({"cmd": cmd(3, action="TURN_LEFT", index=1)})  # the next episode: discrete actions only
+    s.step({"cmd": cmd(4, action="STOP", reason="found", index=1)})
+    rows = [r for t, r in s.ctx.rows if t == "episodes"]
+    assert [r["actions"] for r in rows] == [None, 2]
 
 
 def test_a_real_episode_times_out_on_its_budget(episode_file: str, tmp_path: Path) -> None:
