@@ -20,22 +20,24 @@ def _save(fig: Any, data: Any, path: Path) -> None:
 
 
 def plot_time_breakdown(data: dict[str, dict[str, float | None]], path: Path) -> None:
-    """Stacked bars: mean seconds per episode driving, turning, idle, per agent and mode."""
+    """Stacked bars: mean seconds per episode driving, turning, idle, per agent and mode; beside each, a
+    narrow bar of the time the pose stood still (the paper's idle, which overlaps the three)."""
     labels = list(data)
-    fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(labels) + 2), 4))
+    x = list(range(len(labels)))
+    fig, ax = plt.subplots(figsize=(max(6, 1.4 * len(labels) + 3), 4))
     bottom = [0.0] * len(labels)
     for part, color in (("drive_s", "tab:green"), ("turn_s", "tab:orange"), ("idle_s", "tab:gray")):
         values = [data[k].get(part) or 0.0 for k in labels]
-        ax.bar(labels, values, bottom=bottom, label=part[:-2], color=color)
+        ax.bar(x, values, width=0.6, bottom=bottom, label=part[:-2], color=color)
         bottom = [b + v for b, v in zip(bottom, values, strict=True)]
-    still = [(k, data[k].get("stationary_s")) for k in labels]
-    if any(v is not None for _, v in still):  # the paper's idle overlaps the three: a mark, not a bar
-        ax.scatter([k for k, v in still if v is not None], [v for _, v in still if v is not None], marker="_",
-                   s=600, linewidths=2, color="black", label="stationary (the paper's idle)", zorder=3)
+    still = [data[k].get("stationary_s") for k in labels]
+    if any(v is not None for v in still):
+        ax.bar([i + 0.4 for i, v in enumerate(still) if v is not None], [v for v in still if v is not None],
+               width=0.15, color="black", label="stationary (the paper's idle)")
+    ax.set_xticks(x, labels, rotation=20)
     ax.set_ylabel("seconds per episode (mean)")
     ax.set_title("time breakdown")
-    ax.legend()
-    ax.tick_params(axis="x", rotation=20)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     _save(fig, data, path)
 
 
