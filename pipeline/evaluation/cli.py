@@ -145,6 +145,9 @@ def _eval_meta(args: argparse.Namespace, out: Path, agents: list[AgentSpec | Poi
         spec = a.agent if isinstance(a, Point) else a  # a sweep's point: its agent under the point's name
         declared[spec.name] = {"graph": spec.graph, "modes": list(spec.modes or modes),
                                "graph_hash": {c.mode: c.graph_hash for c in cells if c.agent == spec.name},
+                               # the window the table counts: a folder may hold runs of a wider earlier one
+                               "episodes": {c.mode: [list(e.key) for e in c.episodes] for c in cells
+                                            if c.agent == spec.name},
                                **({"sweep": a.meta()} if isinstance(a, Point) else {})}
     return {"command": command, "episodes_file": args.episodes, "modes": list(modes), "clock": clock,
             "sweep": args.sweep[0] if args.sweep else None,

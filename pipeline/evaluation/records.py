@@ -86,6 +86,7 @@ class CellRecords:
     gap_hist: dict[str, Any] | None = None  # summed over the runs
     markers: list[dict[str, Any]] = field(default_factory=list)
     duplicates: int = 0
+    outside: int = 0  # finished episodes in the folder outside the latest eval's window: left out
 
     @property
     def hashes(self) -> list[str]:
@@ -104,13 +105,21 @@ def units(folder: Path) -> list[Unit]:
     return out
 
 
-def read_cell(folder: Path, agent: str, mode: str) -> CellRecords:
+def read_cell(folder: Path, agent: str, mode: str, window: set[tuple[str, str]] | None = None) -> CellRecords:
+    """The cell's finished episodes; with `window` (the episodes the latest eval into the folder asked
+    for) only those: a run whose episodes are all outside it is left out whole, its blind gaps too."""
     cell = CellRecords(agent, mode)
     seen: set[tuple[str, str]] = set()
     for u in units(folder):
+        keys = [(str(row.get("scene_id")), str(row["episode_id"])) for row in u.rows]
+        if window is not None and keys and not any(k in window for k in keys):
+            cell.outside += len(keys)
+            continue
         cell.markers.append(u.marker)
-        for row in u.rows:
-            key = (str(row.get("scene_id")), str(row["episode_id"]))
+        for row, key in zip(u.rows, keys, strict=True):
+            if window is not None and key not in window:
+                cell.outside += 1
+                continue
             if key in seen:
                 cell.duplicates += 1
                 continue
@@ -123,6 +132,10 @@ def read_cell(folder: Path, agent: str, mode: str) -> CellRecords:
                 cell.gap_hist["counts"] = [a + b for a, b in zip(cell.gap_hist["counts"], u.gaps["counts"],
                                                                  strict=True)]
     return cell
+
+
+def _window(keys: Any) -> set[tuple[str, str]] | None:
+    return {(str(s), str(e)) for s, e in keys} if isinstance(keys, list) else None
 
 
 def read_eval(out: Path) -> dict[str, dict[str, CellRecords | None]]:
@@ -142,5 +155,7 @@ def read_eval(out: Path) -> dict[str, dict[str, CellRecords | None]]:
         if not any((folder / m).glob("*.json") for m in found):
             continue  # not a cell folder
         own = declared.get(name, {}).get("modes") or found
-        result[name] = {m: read_cell(folder / m, name, m) if m in own else None for m in modes}
+        windows = declared.get(name, {}).get("episodes") or {}  # absent in folders of older evals: every run
+        result[name] = {m: read_cell(folder / m, name, m, _window(windows.get(m))) if m in own else None
+                        for m in modes}
     return result

@@ -171,6 +171,9 @@ def _notes(cells: Cells) -> list[str]:
                              "rerun moves the older ones to superseded/")
             if c.duplicates:
                 notes.append(f"{n} {m}: {c.duplicates} episodes recorded twice; the first run's row is used")
+            if c.outside:
+                notes.append(f"{n} {m}: {c.outside} finished episodes in the folder are outside the latest eval's "
+                             "episodes (an earlier --first/--limit): left out")
     return notes
 
 

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
 
 from pipeline.evaluation.records import read_cell, read_eval
+from pipeline.evaluation.report import write_report
 from pipeline.evaluation.statistics import wilson
 from pipeline.evaluation.table import build_table
 from tests.pipeline.evaluation.builders import cell, row, write_eval, write_run
@@ -53,3 +55,25 @@ def test_interrupted_run_keeps_its_finished_episodes(tmp_path: Path) -> None:
     assert got.duplicates == 1 and got.rows[1]["success"] is False
     assert got.rows[0]["detection_fps"] == 5.0  # joined from the detector's records
     assert got.gap_hist is not None and sum(got.gap_hist["counts"]) == 9  # only the finished run has a profile
+
+
+def test_the_table_counts_the_latest_evals_episodes_only(tmp_path: Path) -> None:
+    """A folder that once ran 4 episodes, then an eval of the first 3 into it: the 4th is left out (its
+    run whole, blind gaps too), and the report says so."""
+    c = cell(tmp_path, "a", "real")
+    for i in range(4):
+        write_run(c, f"r000{i}", [row(i, success=True, sct=0.5)])
+    write_eval(tmp_path / "unused", {})  # the builder's eval.json, then this folder's with its window
+    meta = json.loads((tmp_path / "unused" / "eval.json").read_text())
+    window = [[r["scene_id"], r["episode_id"]] for r in (row(i, True) for i in range(3))]
+    meta["agents"] = {"a": {"graph": "g.yaml", "modes": ["real"], "episodes": {"real": window}}}
+    (tmp_path / "eval.json").write_text(json.dumps(meta))
+    got = read_eval(tmp_path)["a"]["real"]
+    assert got is not None and [r["episode_id"] for r in got.rows] == ["0-0", "0-1", "0-2"]
+    assert got.outside == 1 and len(got.markers) == 3 and sum(got.gap_hist["counts"]) == 27
+    write_report([tmp_path], tmp_path / "rep", 0)
+    assert "a real: 1 finished episodes in the folder are outside the latest eval's episodes" in \
+        (tmp_path / "rep" / "report.md").read_text()
+    del meta["agents"]["a"]["episodes"]  # an eval.json from before windows were recorded: every run counts
+    (tmp_path / "eval.json").write_text(json.dumps(meta))
+    assert len(read_eval(tmp_path)["a"]["real"].rows) == 4
