@@ -10,6 +10,7 @@ terminal's signal reaches the eval only), waits for them to write what they meas
 
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 import signal
@@ -65,7 +66,15 @@ class Pending:
     def write_marker(self, state: str, **extra: Any) -> None:
         write_json(self.marker_path, {**self.cell.marker(), "episodes": [e.episode_id for e in self.episodes],
                                       "first": self.episodes[0].index, "state": state, "command": self.command(),
-                                      "started": self.started, **extra})
+                                      "started": self.started, "commit": _commit(), **extra})
+
+
+@functools.cache
+def _commit() -> str | None:
+    """The code a run ran (eval.json's commit is the latest eval's into the folder, which may only resume)."""
+    from pipeline.evaluation.provenance import commit
+
+    return commit()
 
 
 @dataclass

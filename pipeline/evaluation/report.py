@@ -171,6 +171,11 @@ def _notes(cells: Cells) -> list[str]:
                              "rerun moves the older ones to superseded/")
             if c.duplicates:
                 notes.append(f"{n} {m}: {c.duplicates} episodes recorded twice; the first run's row is used")
+            commits = sorted({str(k.get("commit")) for k in c.markers if k.get("commit")})
+            if len(commits) > 1:
+                counts = {x: sum(k.get("commit") == x for k in c.markers) for x in commits}
+                notes.append(f"{n} {m}: its runs ran at {len(commits)} commits: "
+                             + ", ".join(f"{x} ({k} runs)" for x, k in counts.items()))
             if c.outside:
                 notes.append(f"{n} {m}: {c.outside} finished episodes in the folder are outside the latest eval's "
                              "episodes (an earlier --first/--limit): left out")

@@ -77,3 +77,15 @@ def test_the_table_counts_the_latest_evals_episodes_only(tmp_path: Path) -> None
     del meta["agents"]["a"]["episodes"]  # an eval.json from before windows were recorded: every run counts
     (tmp_path / "eval.json").write_text(json.dumps(meta))
     assert len(read_eval(tmp_path)["a"]["real"].rows) == 4
+
+
+def test_the_report_says_when_a_cells_runs_ran_at_several_commits(tmp_path: Path) -> None:
+    write_eval(tmp_path, {"a": {"real": [row(0, True)]}})
+    c = cell(tmp_path, "a", "real")
+    write_run(c, "r0001", [row(1, True)])
+    for name, commit in (("r0000", "abc1234"), ("r0001", "def5678")):
+        marker = json.loads((c.folder / f"{name}.json").read_text())
+        (c.folder / f"{name}.json").write_text(json.dumps({**marker, "commit": commit}))
+    write_report([tmp_path], tmp_path / "rep", 0)
+    assert "a real: its runs ran at 2 commits: abc1234 (1 runs), def5678 (1 runs)" in \
+        (tmp_path / "rep" / "report.md").read_text()
