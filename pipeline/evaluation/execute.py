@@ -144,14 +144,14 @@ class CellProgress:
     """The cell's line: agent, mode, episodes done of N, the running SR, the time left (tqdm).
     Not on a terminal: one plain line each time an episode finishes."""
 
-    def __init__(self, state: CellState, out: TextIO, live: bool):
+    def __init__(self, state: CellState, out: TextIO, live: bool, position: int = 0):
         self.state, self.out, self.live = state, out, live
         c = state.cell
         self.total, self.desc = len(c.episodes), f"{c.agent} {c.mode}"
         self.last = -1
         self.bar = tqdm(total=self.total, initial=len(state.kept), desc=self.desc, file=out, smoothing=0,
                         bar_format="{desc}: {n_fmt}/{total_fmt} episodes{postfix} [{elapsed} elapsed, "
-                                   "{remaining} left]", mininterval=0) if live else None
+                                   "{remaining} left]", mininterval=0, position=position) if live else None
 
     def update(self) -> None:
         done = dict(self.state.kept)
@@ -208,10 +208,12 @@ def _last_line(path: Path) -> str:
     return (errors or lines or [""])[-1]
 
 
-def run_cell(state: CellState, workers: int, out: TextIO, live: bool) -> list[Pending]:
-    """Run the cell's pending runs, `workers` at once; returns those that failed. Ctrl-C: stops them."""
-    progress = CellProgress(state, out, live)
-    queue = list(state.pending)
+def run_cells(states: list[CellState], workers: int, out: TextIO, live: bool) -> list[Pending]:
+    """Run the cells' pending runs in order, `workers` at once (a cell's last runs beside the next
+    cell's first: no worker waits for a cell's tail), a progress line per cell; returns those that
+    failed. Ctrl-C: stops them."""
+    progress = [CellProgress(s, out, live, i) for i, s in enumerate(states)]
+    queue = [p for s in states for p in s.pending]
     running: list[Pending] = []
     failed: list[Pending] = []
     try:
@@ -227,15 +229,18 @@ def run_cell(state: CellState, workers: int, out: TextIO, live: bool) -> list[Pe
                     running.remove(p)
                     if _finish(p, rc) != "done":
                         failed.append(p)
-            progress.update()
+            for bar in progress:
+                bar.update()
             if queue or running:
                 time.sleep(POLL_S)
     except KeyboardInterrupt:
         _stop(running)
-        progress.update()
+        for bar in progress:
+            bar.update()
         raise
     finally:
-        progress.close()
+        for bar in progress:
+            bar.close()
     return failed
 
 
@@ -265,15 +270,22 @@ def _stop(running: list[Pending]) -> None:
 
 def run_plan(cells: list[Cell], workers: int, chunk: int, say: Say, out: TextIO = sys.stderr,
              live: bool | None = None) -> list[Pending]:
-    """Resume and run every cell in order; returns the runs that failed."""
+    """Resume and run every cell in order; returns the runs that failed. Consecutive sync and lockstep
+    cells share the workers; a wall-clock real cell runs alone, one run at a time (they share the CPUs)."""
     live = out.isatty() if live is None else live
     failed: list[Pending] = []
+    batch: list[CellState] = []
     for cell in cells:
         state = resume_and_say(cell, chunk, say)
         if not state.pending:
             continue
-        n = workers if cell.clock != "real" else 1  # wall-clock real runs alone: they share the CPUs
-        failed += run_cell(state, n, out, live)
+        if cell.clock != "real":
+            batch.append(state)
+            continue
+        failed += run_cells(batch, workers, out, live) if batch else []
+        batch = []
+        failed += run_cells([state], 1, out, live)
+    failed += run_cells(batch, workers, out, live) if batch else []
     say_failed(failed, say)
     return failed
 

@@ -154,3 +154,18 @@ def test_agent_specs(tmp_path: Path) -> None:
                      (g, "expected NAME=GRAPH")):
         with pytest.raises(UserError, match=msg):
             parse_agent(bad)
+
+
+def test_consecutive_sync_cells_share_the_workers(tmp_path: Path, fake_run: dict) -> None:
+    """The second cell's run starts while the first cell's last is still running (a worker free),
+    where a wall-clock real cell waits for its turn alone."""
+    fake_run["delay"] = 1.0
+    a, b = cell(tmp_path, "a", "sync", episodes=refs(1)), cell(tmp_path, "b", "sync", episodes=refs(1))
+    assert run_plan([a, b], workers=2, chunk=1, say=lambda s: None, live=False) == []
+    ma, mb = (json.loads((c.folder / "r0000.json").read_text()) for c in (a, b))
+    assert mb["started"] < ma["ended"]
+    fake_run["delay"] = 0.3
+    r, s = cell(tmp_path, "r", "real", episodes=refs(1)), cell(tmp_path, "s", "sync", episodes=refs(1))
+    assert run_plan([r, s], workers=2, chunk=1, say=lambda s: None, live=False) == []
+    mr, ms = (json.loads((c.folder / "r0000.json").read_text()) for c in (r, s))
+    assert ms["started"] >= mr["ended"]
