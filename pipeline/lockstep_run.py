@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import logging
 import os
-import signal
 import time
 from pathlib import Path
 from typing import Any
@@ -23,6 +22,7 @@ from pipeline.checks import Resolved, resolve_graph
 from pipeline.context import make_context, set_up
 from pipeline.errors import UserError
 from pipeline.graph import Graph
+from pipeline.interrupt import sigterm_as_interrupt
 from pipeline.latency import Empirical, LatencyModel, LatencySpec
 from pipeline.lockstep import (
     ORIGIN_NS,
@@ -45,10 +45,6 @@ from shm import sweep_stale
 
 PROGRESS_EVERY_S = 0.5
 log = logging.getLogger("rtnav.lockstep")
-
-
-def _interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt  # SIGTERM ends a lockstep run as Ctrl-C does: channels closed, figures written
 
 
 def latency_models(graph: Graph, impls: dict[str, Resolved], latency_from: str | None) -> dict[str, LatencyModel]:
@@ -120,27 +116,26 @@ class LockstepRun:
                                                "graph": self.graph_file, "clock": "lockstep", "started": time.time()})
         wall0 = time.monotonic()
         setup_s = 0.0
-        old = signal.signal(signal.SIGTERM, _interrupt)
         try:
-            count = self.stages.open()
-            setup_s = time.monotonic() - wall0
-            for i in range(count):
-                why, finished = self._episode(i)
-                if why == "duration":
-                    self.stop_reason = "duration"
-                    break
-                if finished and (not self.stages.has_source or i == count - 1):
-                    self.stop_reason = f"finished: {finished}"
-                elif why == "idle" and not self.stages.has_source:
-                    self.stop_reason = "nothing left to happen"
-            self.stop_reason = self.stop_reason or f"{len(self.episodes)} episodes done"
+            with sigterm_as_interrupt():  # SIGTERM ends a lockstep run as Ctrl-C does: channels closed, figures written
+                count = self.stages.open()
+                setup_s = time.monotonic() - wall0
+                for i in range(count):
+                    why, finished = self._episode(i)
+                    if why == "duration":
+                        self.stop_reason = "duration"
+                        break
+                    if finished and (not self.stages.has_source or i == count - 1):
+                        self.stop_reason = f"finished: {finished}"
+                    elif why == "idle" and not self.stages.has_source:
+                        self.stop_reason = "nothing left to happen"
+                self.stop_reason = self.stop_reason or f"{len(self.episodes)} episodes done"
         except KeyboardInterrupt:
             self.stop_reason = "interrupted"
         except StageFailed as exc:  # what was measured is still written; the caller says it failed
             log.error("%s", exc, exc_info=exc.__cause__)
             self.stop_reason, self.gave_up = str(exc), exc.stage
         finally:
-            signal.signal(signal.SIGTERM, old)
             self.stages.close()
         return self._write(time.monotonic() - wall0, setup_s)
 

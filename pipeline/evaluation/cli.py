@@ -17,6 +17,7 @@ from typing import Any
 from pipeline.errors import UserError
 from pipeline.evaluation.plan import CLOCKS, AgentSpec, Cell
 from pipeline.evaluation.sweep import Point
+from pipeline.interrupt import sigterm_as_interrupt
 
 DEFAULT_OUT = "runs/eval"
 
@@ -112,12 +113,13 @@ def cmd_eval(args: argparse.Namespace) -> int:
               f"{c.graph_hash}", flush=True)
     say = lambda s: print(s, flush=True)  # noqa: E731
     try:
-        if args.ray:
-            from pipeline.evaluation.ray_runner import run_plan_ray
+        with sigterm_as_interrupt():  # `kill PID` stops a scripted eval as Ctrl-C does
+            if args.ray:
+                from pipeline.evaluation.ray_runner import run_plan_ray
 
-            failed = run_plan_ray(cells, args.chunk, say, args.ray)
-        else:
-            failed = run_plan(cells, args.workers, args.chunk, say)
+                failed = run_plan_ray(cells, args.chunk, say, args.ray)
+            else:
+                failed = run_plan(cells, args.workers, args.chunk, say)
     except KeyboardInterrupt:
         print(f"interrupted: rerun the same command to complete {out} (finished episodes are kept)",
               file=sys.stderr)

@@ -4,8 +4,9 @@ progress line per cell; resuming what an earlier eval into the same folder left.
 A rerun keeps every finished episode whose run has the cell's graph hash, seed, episode file and
 clock (it says how many), moves the runs of another hash or seed to `superseded/` (and says so),
 and runs the rest: a run interrupted (Ctrl-C, a kill) keeps the episodes it finished, the others run
-again. Ctrl-C sends one SIGINT to every running `pipeline run` (each in its own session, so the
-terminal's signal reaches the eval only), waits for them to write what they measured, and exits 130.
+again. Ctrl-C (or SIGTERM, `kill PID`) sends one SIGTERM to every running `pipeline run` (each in
+its own session, so the terminal's signal reaches the eval only), waits for them to write what they
+measured, and exits 130.
 """
 
 from __future__ import annotations
@@ -193,8 +194,8 @@ def _finish(p: Pending, rc: int, stopped: bool = False, **extra: Any) -> str:
         p.log.close()
     got = {r["episode_id"] for r in read_rows(p.run_dir)}
     missing = [e.episode_id for e in p.episodes if e.episode_id not in got]
-    state = "done" if rc == 0 and not missing else "interrupted" if stopped or rc in (130, -signal.SIGINT) \
-        else "failed"
+    signalled = rc in (130, -signal.SIGINT, -signal.SIGTERM)
+    state = "done" if rc == 0 and not missing else "interrupted" if stopped or signalled else "failed"
     p.write_marker(state, rc=rc, missing=missing, ended=time.time(), **extra)
     return state
 
@@ -245,16 +246,18 @@ def run_cells(states: list[CellState], workers: int, out: TextIO, live: bool) ->
 
 
 def _stop(running: list[Pending]) -> None:
-    """One SIGINT to each running run, then wait for it to write what it measured (a second Ctrl-C
-    is ignored meanwhile: it would leave runs behind); after STOP_WAIT_S its process group is killed."""
+    """One SIGTERM to each running run (a run started from a background job has SIGINT ignored; both
+    `pipeline run` clocks stop on SIGTERM as on Ctrl-C), then wait for it to write what it measured
+    (a second Ctrl-C or SIGTERM is ignored meanwhile: it would leave runs behind); after STOP_WAIT_S
+    its process group is killed."""
     live = [p for p in running if p.proc is not None and p.proc.poll() is None]
     if live:
         print(f"stopping {len(live)} runs (each writes what it measured)...", file=sys.stderr, flush=True)
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    old = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         for p in live:
             assert p.proc is not None
-            os.kill(p.proc.pid, signal.SIGINT)
+            os.kill(p.proc.pid, signal.SIGTERM)
         deadline = time.monotonic() + STOP_WAIT_S
         for p in running:
             assert p.proc is not None
@@ -265,7 +268,8 @@ def _stop(running: list[Pending]) -> None:
                 rc = p.proc.wait()
             _finish(p, rc, stopped=True)
     finally:
-        signal.signal(signal.SIGINT, old)
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 def run_plan(cells: list[Cell], workers: int, chunk: int, say: Say, out: TextIO = sys.stderr,

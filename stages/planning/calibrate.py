@@ -18,7 +18,9 @@ Each verifier scores every candidate once:
 A threshold's precision is the share of accepted candidates that are the target, its recall the share
 of the targets accepted, each with its Wilson 95% interval. The chosen threshold is the one with the
 highest recall among those whose precision reaches `--precision` (0.9: the issue's target), ties to
-the higher threshold; `both` searches the pairs.
+the higher threshold; `both` searches the pairs. `--per-category`: each category's own threshold,
+chosen the same way on its candidates alone where it has enough of them (`by_category` of the
+`detector` verifier in a graph).
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from stages.planning.questions import verify_question
 
 VERIFIERS = ("vlm", "detector", "look", "both", "oracle")
 SET_DIR = Path("data/calibration/val")
+MIN_PER_CATEGORY = 20  # a category's own threshold needs this many candidates (fewer: the global one)
 Score = float | None  # None: no answer (never an acceptance)
 
 
@@ -139,6 +142,49 @@ def sweep_both(look: Sequence[Score], vlm: Sequence[Score], truth: Sequence[bool
     return rows
 
 
+def per_category(scores: Sequence[Score], cands: Sequence[Candidate], precision: float, fallback: float | None,
+                 min_candidates: int = MIN_PER_CATEGORY) -> dict:
+    """Each category's own threshold, chosen as the global one is on its candidates alone, where it
+    has at least `min_candidates` of them and one reaches `precision`; the others fall back to the
+    global threshold. With the set's acceptances under those thresholds (in-sample: optimistic)."""
+    out: dict = {"categories": {}}
+    chosen_t: dict[str, float] = {}
+    for cat in sorted({c.category for c in cands}):
+        idx = [i for i, c in enumerate(cands) if c.category == cat]
+        truth = [cands[i].truth for i in idx]
+        pick = choose(sweep([scores[i] for i in idx], truth), precision) if len(idx) >= min_candidates else None
+        if pick is not None:
+            chosen_t[cat] = pick["threshold"]
+        out["categories"][cat] = {"candidates": len(idx), "targets": sum(truth), "chosen": pick}
+    thresholds = [chosen_t.get(c.category, fallback) for c in cands]
+    tp = sum(1 for s, t, c in zip(scores, thresholds, cands, strict=True)
+             if s is not None and t is not None and s >= t and c.truth)
+    fp = sum(1 for s, t, c in zip(scores, thresholds, cands, strict=True)
+             if s is not None and t is not None and s >= t and not c.truth)
+    out["thresholds"] = chosen_t
+    out["pooled"] = row(tp, fp, sum(c.truth for c in cands))
+    return out
+
+
+def print_per_category(name: str, result: dict, fallback: float | None) -> None:
+    print(f"\n{name}, per category (own threshold with >= {MIN_PER_CATEGORY} candidates, else the global "
+          f"{'-' if fallback is None else f'{fallback:.3f}'}):")
+    cells = []
+    for cat, r in result["categories"].items():
+        ch = r["chosen"]
+        cells.append({"c": cat, "n": r["candidates"], "y": r["targets"],
+                      "t": "global" if ch is None else f"{ch['threshold']:.3f}",
+                      "p": "-" if ch is None else fmt_ci(ch["precision"], ch["precision_ci"]),
+                      "r": "-" if ch is None else fmt_ci(ch["recall"], ch["recall_ci"])})
+    print(table(cells, [("c", "category", ""), ("n", "candidates", "d"), ("y", "targets", "d"), ("t", "threshold", ""),
+                        ("p", "precision [95%]", "s"), ("r", "recall [95%]", "s")]))
+    pooled = result["pooled"]
+    print(f"  all candidates under these thresholds (in-sample): precision "
+          f"{fmt_ci(pooled['precision'], pooled['precision_ci'])}, "
+          f"recall {fmt_ci(pooled['recall'], pooled['recall_ci'])} "
+          f"({pooled['accepted_true']} true, {pooled['accepted_false']} false accepted)")
+
+
 def fmt_ci(v: float | None, ci: list[float] | None) -> str:
     return "-" if v is None or ci is None else f"{v:.2f} [{ci[0]:.2f}, {ci[1]:.2f}]"
 
@@ -220,6 +266,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rebuild", action="store_true", help="build the set again")
     ap.add_argument("--verifiers", default=",".join(VERIFIERS))
     ap.add_argument("--precision", type=float, default=0.9, help="the wanted share of right acceptances")
+    ap.add_argument("--per-category", action="store_true",
+                    help="also each category's own threshold (single-threshold verifiers)")
     ap.add_argument("--out", type=Path, help="write summary.json (the tables and the choices) here")
     a = ap.parse_args(argv)
     verifiers = [v.strip() for v in a.verifiers.split(",") if v.strip()]
@@ -250,6 +298,11 @@ def main(argv: list[str] | None = None) -> int:
         print_verifier(v, rows, chosen, a.precision)
         summary["verifiers"][v] = {"chosen": chosen, "unanswered": sum(s is None for s in scores.get(v, [])),
                                    "rows": rows if v != "both" else [r for r in rows if r is chosen]}
+        if a.per_category and v != "both":
+            fallback = chosen["threshold"] if chosen is not None else None
+            by_cat = per_category(scores[v], cands, a.precision, fallback)
+            print_per_category(v, by_cat, fallback)
+            summary["verifiers"][v]["per_category"] = by_cat
     if a.out is not None:
         a.out.mkdir(parents=True, exist_ok=True)
         (a.out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")

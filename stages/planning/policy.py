@@ -40,12 +40,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from pipeline.choice import Choice
 from stages.common import messages as m
+from stages.common.categories import CATEGORIES
 from stages.common.robot import heading_to, wrap
 from stages.planning.oscillation import OscillationConfig, OscillationWatchdog
 from stages.planning.questions import verify_question
@@ -84,6 +85,19 @@ class DetectorVerifier(BaseModel):
 
     name: Literal["detector"] = "detector"
     min_score: float = Field(default=0.0, ge=0, le=1)  # 0: the detector's own threshold decides
+    # a target category's own threshold where the calibration had enough of its candidates
+    # (`python -m stages.planning.calibrate --per-category`); the others use min_score
+    by_category: dict[str, Annotated[float, Field(ge=0, le=1)]] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _known_categories(self) -> DetectorVerifier:
+        unknown = sorted(set(self.by_category) - set(CATEGORIES))
+        if unknown:
+            raise ValueError(f"by_category: unknown categories {', '.join(unknown)} (known: {', '.join(CATEGORIES)})")
+        return self
+
+    def threshold(self, category: str) -> float:
+        return self.by_category.get(category, self.min_score)
 
 
 class LookVerifier(BaseModel):
@@ -420,7 +434,7 @@ class RtnavPolicy:
             if not (o.confirmed or recheck):
                 continue
             if isinstance(cfg.verifier, DetectorVerifier):
-                self._judge_by_score(view, o, d, cfg.verifier.min_score, records)
+                self._judge_by_score(view, o, d, cfg.verifier.threshold(view.category), records)
                 continue
             if isinstance(cfg.verifier, LookVerifier) and not self._judge_by_look(view, o, d, recheck, records):
                 continue  # decided by the look, or waiting for it; `both`: passed on to the VLM below

@@ -10,95 +10,20 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import pytest
 
+from bench.ray_eval import EPISODES, eval_command, run_cluster
 from pipeline.errors import UserError
 from pipeline.evaluation.execute import Pending, _finish
 from pipeline.evaluation.ray_runner import _gather, check_address
 from pipeline.evaluation.ray_task import run_remote
 from tests.pipeline.evaluation.builders import cell, refs
 
-EPISODES = "data/objectnav/val_mini/val_mini.json.gz"
-TINY = ["--set", "stages.sim.params.max_episode_s=3", "--set", "stages.sim.params.width=160", "--set",
-        "stages.sim.params.height=120", "--set", "stages.sim.params.shading=flat"]
-EVAL = [sys.executable, "-m", "pipeline", "eval", "--agent", "rtnav:real=profiles/rtnav-oracle.yaml", "--episodes",
-        EPISODES, "--modes", "real", "--clock", "lockstep", "--limit", "2", "--seed", "1", *TINY]
-
-# Runs inside the namespaces: loopback up, a token for Ray's authentication, the head and both
-# workers, the eval through them; meanwhile the local eval of the same episodes in one run (--chunk 2:
-# one setup; an episode alone is the same as inside a list). Not `ray stop`: the namespace's end
-# ends every process Ray started (a PID namespace dies with its first process).
-CLUSTER = """
-import os, secrets, subprocess, sys, time
-from pathlib import Path
-exec(KILL_SOURCE)
-tmp, out, ref, eval_cmd = Path(sys.argv[1]), sys.argv[2], sys.argv[3], sys.argv[4:]
-subprocess.run(["ip", "link", "set", "lo", "up"], check=True)
-(tmp / "token").write_text(secrets.token_hex(32))
-os.environ.update(RAY_USAGE_STATS_ENABLED="0", RAY_AUTH_TOKEN_PATH=str(tmp / "token"))
-local = subprocess.Popen([*eval_cmd, "--out", ref, "--chunk", "2"], stdout=subprocess.DEVNULL)
-ray = str(Path(sys.executable).parent / "ray")
-node = ["--node-ip-address=127.0.0.1", "--disable-usage-stats", "--object-store-memory=80000000"]
-t0 = time.monotonic()
-subprocess.run([ray, "start", "--head", "--port=6391", "--num-cpus=0", "--include-dashboard=false",
-                f"--temp-dir={tmp / 'r'}", *node], check=True, stdout=subprocess.DEVNULL)
-for _ in range(2):  # one after the other: two starting at once race for the node's ports
-    subprocess.run([ray, "start", "--address=127.0.0.1:6391", "--num-cpus=1", *node], check=True,
-                   stdout=subprocess.DEVNULL)
-t1 = time.monotonic()
-done = subprocess.Popen([*eval_cmd, "--out", out, "--ray", "127.0.0.1:6391"])
-killed = kill_a_worker_node() if os.environ.get("RTNAV_KILL_WORKER") else None
-t2 = (done.wait(), time.monotonic())[1]
-print(f"killed raylet {killed}" if killed else "", flush=True)
-print(f"ray start {t1 - t0:.1f} s, eval through Ray {t2 - t1:.1f} s, local eval {local.wait()} exit", flush=True)
-sys.exit(done.returncode or local.returncode)
-"""
-
-# With RTNAV_KILL_WORKER: once a task's `pipeline run` runs (its --out in a task's scratch folder), the
-# node under it is killed (its raylet, the task's worker process, the run): the node is lost mid-run,
-# and Ray must run that task again on the other.
-KILL = """
-import signal
-
-
-def _cmdline(pid):
-    try:
-        return open(f"/proc/{pid}/cmdline", "rb").read().split(b"\\0")
-    except OSError:
-        return [b""]
-
-
-def _ppid(pid):
-    try:
-        return int(open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[1])
-    except (OSError, IndexError, ValueError):
-        return 0
-
-
-def kill_a_worker_node(timeout=180.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        for pid in (int(d) for d in os.listdir("/proc") if d.isdigit()):
-            cmd = _cmdline(pid)
-            out = cmd[cmd.index(b"--out") + 1] if b"--out" in cmd[:-1] else b""
-            if b"pipeline" in cmd and b"run" in cmd and b"/rtnav-ray-" in out:
-                chain, up = [], _ppid(pid)  # the task's worker process up to its node's raylet
-                while up > 1 and not _cmdline(up)[0].endswith(b"/raylet"):
-                    chain.append(up)
-                    up = _ppid(up)
-                if up > 1:  # the node, whole: a worker whose raylet alone died still returns its result
-                    for p in (up, *chain, pid):
-                        os.kill(p, signal.SIGKILL)
-                    return up
-        time.sleep(0.2)
-    return None
-"""
+EVAL = eval_command(limit=2, max_episode_s=3)
 
 
 # Stands in for `pipeline run` in a task: writes a run folder where --out says, prints its path.
@@ -158,16 +83,8 @@ def test_ray_eval_equals_local(tmp_path: Path, kill: bool) -> None:
     records and table as the local eval (the lost task run again on the other node)."""
     pytest.importorskip("ray")
     ray_out, local_out = tmp_path / "ray", tmp_path / "local"
-    tmp = Path(tempfile.mkdtemp(prefix="rtnav-ray-", dir="/tmp"))  # short: Ray's socket paths must fit
     t0 = time.monotonic()
-    try:
-        env = {**os.environ, **({"RTNAV_KILL_WORKER": "1"} if kill else {})}
-        script = CLUSTER.replace("exec(KILL_SOURCE)", KILL)
-        done = subprocess.run(["unshare", "--net", "--pid", "--fork", "--mount-proc", sys.executable, "-c", script,
-                               str(tmp), str(ray_out), str(local_out), *EVAL], capture_output=True, text=True,
-                               timeout=500, env=env)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    done = run_cluster(ray_out, local_out, EVAL, local_chunk=2, kill=kill, timeout_s=500)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     print(done.stdout.splitlines()[-1], f"; {time.monotonic() - t0:.1f} s in all")
     cell_r, cell_l = ray_out / "rtnav" / "real", local_out / "rtnav" / "real"

@@ -1,12 +1,14 @@
 """Planning and resuming on stand-in runs (a script in place of `pipeline run`: no supervisor):
-finished episodes are skipped, a graph hash or seed change reruns, Ctrl-C leaves a folder a rerun
-completes with the table an uninterrupted eval gives."""
+finished episodes are skipped, a graph hash or seed change reruns, Ctrl-C or SIGTERM leaves a folder a
+rerun completes with the table an uninterrupted eval gives."""
 
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -17,17 +19,19 @@ from pipeline.evaluation.execute import Pending, chunks, run_plan
 from pipeline.evaluation.plan import AgentSpec, parse_agent, plan_cell
 from pipeline.evaluation.records import SUPERSEDED, read_eval
 from pipeline.evaluation.table import build_table
+from pipeline.interrupt import sigterm_as_interrupt
 from tests.pipeline.evaluation.builders import cell, graph_file, refs
 
 # Stands in for `pipeline run`: finishes its episodes one by one (success on even indices), each
-# row in the stage records as it goes; on SIGINT it stops, joins the rows and exits 0 as the
-# supervisor does.
+# row in the stage records as it goes; on SIGTERM it stops, joins the rows and exits 0 as the
+# supervisor does. SIGINT is ignored, as in a run an eval started from a background job starts.
 FAKE_RUN = """
 import json, signal, sys, time
 from pathlib import Path
 run, delay, ids = Path(sys.argv[1]), float(sys.argv[2]), sys.argv[3:]
 stop = []
-signal.signal(signal.SIGINT, lambda *a: stop.append(1))
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
 rec = run / "records" / "episodes"
 rec.mkdir(parents=True, exist_ok=True)
 rows = []
@@ -89,17 +93,24 @@ def test_graph_hash_or_seed_change_reruns(tmp_path: Path, fake_run: dict) -> Non
     assert "another graph or seed" in said[0]
 
 
-def test_ctrl_c_then_rerun_gives_the_uninterrupted_table(tmp_path: Path, fake_run: dict) -> None:
+def _ctrl_c(*_: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _kill(*_: object) -> None:
+    os.kill(os.getpid(), signal.SIGTERM)  # as `kill PID` from a script
+
+
+@pytest.mark.parametrize("interrupt", [_ctrl_c, _kill], ids=["ctrl-c", "sigterm"])
+def test_interrupt_then_rerun_gives_the_uninterrupted_table(tmp_path: Path, fake_run: dict,
+                                                            interrupt: Callable[..., None]) -> None:
     whole, cut = tmp_path / "whole", tmp_path / "cut"
     run_plan([cell(whole, episodes=refs(4))], workers=1, chunk=4, say=lambda s: None, live=False)
     fake_run["delay"] = 0.3
-
-    def interrupt(*_: object) -> None:
-        raise KeyboardInterrupt
     old = signal.signal(signal.SIGALRM, interrupt)
     signal.setitimer(signal.ITIMER_REAL, 1.0)  # mid-run: after 2 or 3 of its 4 episodes
     try:
-        with pytest.raises(KeyboardInterrupt):
+        with pytest.raises(KeyboardInterrupt), sigterm_as_interrupt():  # as the eval command wraps it
             run_plan([cell(cut, episodes=refs(4))], workers=1, chunk=4, say=lambda s: None, live=False)
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from stages.planning.calibrate import accepted_counts, choose, main, sweep, sweep_both
+from stages.planning.calibrate import accepted_counts, choose, main, per_category, sweep, sweep_both
+from stages.planning.calibration_set import Candidate
 
 TRUTH = [True, True, True, False, False]
 
@@ -57,3 +58,16 @@ def test_a_candidate_is_what_stands_where_it_lies() -> None:
     assert what_is_there(scene, 1.0, 0.3) is couch  # within the couch's half diagonal + 0.3 m
     assert what_is_there(scene, 3.2, 0.1) is chair
     assert what_is_there(scene, 1.8, 1.5) is None  # between them: nothing of the scene's objects
+
+
+def test_a_category_with_enough_candidates_gets_its_own_threshold_the_others_the_global_one() -> None:
+    def cand(category: str, score: float, truth: bool) -> Candidate:
+        return Candidate("s", category, category, score, 1, (0, 0, 0), (0, 0), 1.0, (0, 0, 1, 1), 0, truth=truth)
+    # chairs: a false one at 0.6 (their own cut is above it); tvs: 2 candidates, too few for their own
+    cands = [cand("chair", s, y) for s, y in ((0.9, True), (0.8, True), (0.7, True), (0.6, False), (0.3, False))]
+    cands += [cand("tv", 0.5, True), cand("tv", 0.45, False)]
+    result = per_category([c.score for c in cands], cands, 0.9, fallback=0.4, min_candidates=5)
+    assert result["thresholds"] == {"chair": 0.7}
+    assert result["categories"]["tv"]["chosen"] is None and result["categories"]["tv"]["candidates"] == 2
+    pooled = result["pooled"]  # chairs at 0.7, tvs at the global 0.4: the false tv gets in
+    assert (pooled["accepted_true"], pooled["accepted_false"]) == (4, 1)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from stages.common import messages as m
 from stages.planning.policy import PolicyConfig, RtnavPolicy, View
 
@@ -393,3 +395,17 @@ def test_the_detector_verifier_drops_a_relabelled_provisional_target_and_accepts
     d = p.tick(view(t + 2, pose=(0.0, -2.5, 0.0), frontiers=[(5.0, 0.0)], objects=[couch]))
     assert [r["kind"] for r in d.records].count("accept") == 1 and p.target is not None  # within 3 m now
     assert not p.target_provisional
+
+
+def test_the_detector_verifier_takes_the_target_categorys_own_threshold_where_it_has_one() -> None:
+    from pydantic import ValidationError
+
+    from stages.planning.policy import DetectorVerifier
+
+    for by_category, accepted in (({}, True), ({"couch": 0.6}, False), ({"tv": 0.6}, True)):
+        p = RtnavPolicy(PolicyConfig(verifier=DetectorVerifier(min_score=0.4, by_category=by_category)))
+        t = spun(p)
+        d = p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[obj(7, "couch", 0.0, -2.0, score=0.5)]))
+        assert ([r["kind"] for r in d.records].count("accept") == 1) is accepted, by_category
+    with pytest.raises(ValidationError, match="by_category: unknown categories sofa"):
+        DetectorVerifier(by_category={"sofa": 0.5})

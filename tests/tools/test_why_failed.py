@@ -1,0 +1,58 @@
+"""Each failed episode's class from hand-made rows and decisions: wrong object, short, explored with
+what became of its target; relabelled stops counted; a run whose files disagree is one error line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tools.why_failed import main, run_failures
+
+
+def _row(eid: str, success: bool, end: str, dtg: float = 2.0) -> dict:
+    return {"episode_id": eid, "object_category": "chair", "success": success, "end_reason": end, "dtg_m": dtg,
+            "goal_objects": [[0.0, 0.0]], "goal_radius_m": 0.8}
+
+
+def _accept(index: int, point: list[float]) -> dict:
+    return {"index": index, "kind": "accept", "reason": "detector score 0.44", "distance_m": 1.6, "point": point}
+
+
+def _stop(index: int, end: str, label: str = "chair", accepted: str = "chair") -> dict:
+    return {"index": index, "kind": "stop", "reason": "within 0.49 m", "end_reason": end, "label": label,
+            "accepted_label": accepted}
+
+
+def _write(run: Path, rows: list[dict], decisions: list[dict]) -> Path:
+    run.mkdir()
+    (run / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    (run / "decisions.jsonl").write_text("".join(json.dumps(d) + "\n" for d in decisions))
+    return run
+
+
+def test_failures_classified(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rows = [_row("0-0", True, "stop: found", 0.05), _row("0-3", False, "stop: found"),
+            _row("0-6", False, "stop: found", 0.2), _row("0-9", False, "stop: explored")]
+    decisions = [{"index": 0, "kind": "episode"}, _accept(0, [0.5, 0.0]), _stop(0, "found"),
+                 {"index": 3, "kind": "episode"}, _accept(3, [3.0, 4.0]), _stop(3, "found", "bench", "chair"),
+                 {"index": 6, "kind": "episode"}, _accept(6, [0.0, 0.7]), _stop(6, "found"),
+                 {"index": 9, "kind": "episode"}, _accept(9, [0.1, 0.0]), {"index": 9, "kind": "target_stuck"},
+                 {"index": 9, "kind": "stop", "reason": "no reachable frontier left", "end_reason": "explored"}]
+    run = _write(tmp_path / "run", rows, decisions)
+    got, failures, relabelled = run_failures(run)
+    assert len(got) == 4 and relabelled == 1
+    assert [(f.episode, f.kind) for f in failures] == [("0-3", "wrong object"), ("0-6", "short"), ("0-9", "explored")]
+    assert "chair -> bench" in failures[0].why and "5.0 m from the nearest chair" in failures[0].why
+    assert "0.20 m from the success region" in failures[1].why
+    assert "1 accepted (target_stuck x1)" in failures[2].why
+    assert main([str(run)]) == 0
+    assert "1 of 4 succeeded; failed: wrong object x1, short x1, explored x1" in capsys.readouterr().out
+
+
+def test_a_run_whose_files_disagree_is_one_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    run = _write(tmp_path / "run", [_row("0-0", False, "timeout")], [])
+    assert main([str(run)]) == 2
+    assert capsys.readouterr().err.strip() == f"error: {run}: 1 episode rows but decisions for 0 episodes"
+    assert main([str(tmp_path / "nope")]) == 2

@@ -1,0 +1,149 @@
+"""Why each failed episode of a run failed, one line each, from its rows and `decisions.jsonl`.
+
+    python -m tools.why_failed RUN [RUN ...]
+
+An episode's last accepted object is judged by the oracle stand-in's rule (its point within the
+row's `goal_radius_m` of a goal object, the sim's truth): a stop `found` at an object that is not a
+target is a **wrong object**; one at a target that the benchmark did not count is **short** (by its
+`dtg_m`). An `explored` or `timeout` end says whether anything was accepted, what became of it
+(given up: no path or no progress; relabelled; lost), and from the episode's last object graph
+(`objects.jsonl`) what the detector made of the target: objects under its name (exact names and
+synonyms), confirmed or not, their best score, and whether one stood at a goal object. Also counted
+per run: stops whose object's label at the stop was not the label it was accepted as.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pipeline.errors import UserError
+from stages.detect.vocab import phrases
+
+GIVEN_UP = ("target_unreachable", "target_stuck", "target_relabelled", "target_lost", "reject")
+
+
+@dataclass
+class Failure:
+    episode: str
+    category: str
+    kind: str  # wrong object | short | explored | timeout | other
+    why: str
+
+
+def _jsonl(path: Path) -> list[dict[str, Any]]:
+    try:
+        return [json.loads(s) for s in path.read_text().splitlines() if s.strip()]
+    except (OSError, json.JSONDecodeError) as exc:
+        raise UserError(f"{path}: not readable as JSON lines ({exc})") from None
+
+
+def by_episode(decisions: list[dict[str, Any]]) -> list[list[dict[str, Any]]]:
+    """The run's decisions split by episode, in the order the episodes ran (their `index`)."""
+    order: list[int] = []
+    groups: dict[int, list[dict[str, Any]]] = {}
+    for d in decisions:
+        if d["index"] not in groups:
+            order.append(d["index"])
+            groups[d["index"]] = []
+        groups[d["index"]].append(d)
+    return [groups[i] for i in order]
+
+
+def is_target(point: list[float] | None, row: dict[str, Any]) -> bool | None:
+    """The oracle's rule on an accepted object's goal point; None where the row has no truth."""
+    goals, radius = row.get("goal_objects"), row.get("goal_radius_m")
+    if point is None or goals is None or radius is None:
+        return None
+    return any(math.hypot(g[0] - point[0], g[1] - point[1]) <= radius for g in goals)
+
+
+def _nearest_goal_m(point: list[float], row: dict[str, Any]) -> float:
+    return min(math.hypot(g[0] - point[0], g[1] - point[1]) for g in row["goal_objects"])
+
+
+def target_seen(row: dict[str, Any], objects: list[dict[str, Any]]) -> str:
+    """What the episode's last object graph holds under the target's names."""
+    names = set(phrases(row["object_category"]))
+    mine = [o for o in objects if o["label"].lower() in names]
+    if not mine:
+        return f"no object labelled {row['object_category']} in the graph"
+    at = [o for o in mine if is_target([o["centroid"][0], o["centroid"][2]], row)]
+    best = max(o["score"] for o in mine)
+    return (f"{len(mine)} objects as {'/'.join(sorted({o['label'] for o in mine}))} (confirmed "
+            f"{sum(o['confirmed'] for o in mine)}, best score {best:.2f}), {len(at)} at a goal object"
+            + (f" (best {max(o['score'] for o in at):.2f})" if at else ""))
+
+
+def explain(row: dict[str, Any], decisions: list[dict[str, Any]],
+            objects: list[dict[str, Any]] | None = None) -> Failure:
+    """One failed episode's class and reason (`objects`: its last object graph, where kept)."""
+    end = row.get("end_reason", "?")
+    accepts = [d for d in decisions if d["kind"] == "accept"]
+    stop = next((d for d in reversed(decisions) if d["kind"] == "stop"), None)
+    last = accepts[-1] if accepts else None
+    target = is_target(last.get("point") if last else None, row)
+    seen = f"{len(accepts)} accepted" if accepts else "nothing accepted"
+    if end == "stop: found" and last is not None:
+        label = f"{stop.get('accepted_label', '?')} -> {stop.get('label', '?')}" if stop else "?"
+        how = f"{last['reason']} from {last.get('distance_m', math.nan):.1f} m"
+        if target is False:
+            return Failure(row["episode_id"], row["object_category"], "wrong object",
+                           f"stopped at a {label} accepted by {how}, {_nearest_goal_m(last['point'], row):.1f} m "
+                           f"from the nearest {row['object_category']}")
+        return Failure(row["episode_id"], row["object_category"], "short",
+                       f"stopped {row.get('dtg_m', math.nan):.2f} m from the success region at a target ({label}, "
+                       f"{how})")
+    fates = Counter(d["kind"] for d in decisions if d["kind"] in GIVEN_UP)
+    fate = ", ".join(f"{k} x{v}" for k, v in sorted(fates.items()))
+    kind = "explored" if end == "stop: explored" else "timeout" if end == "timeout" else "other"
+    why = f"{end}: {seen}" + (f" ({fate})" if fate else "")
+    if objects is not None:
+        why += f"; {target_seen(row, objects)}"
+    if stop is not None and stop.get("reason"):
+        why += f"; the stop: {stop['reason']}"
+    return Failure(row["episode_id"], row["object_category"], kind, why)
+
+
+def run_failures(run: Path) -> tuple[list[dict[str, Any]], list[Failure], int]:
+    """The run's rows, its failures, and its stops at an object relabelled since its acceptance."""
+    rows = _jsonl(run / "episodes.jsonl")
+    groups = by_episode(_jsonl(run / "decisions.jsonl"))
+    if len(groups) != len(rows):
+        raise UserError(f"{run}: {len(rows)} episode rows but decisions for {len(groups)} episodes")
+    graphs = {d["episode"]: d["objects"] for d in _jsonl(run / "objects.jsonl")} \
+        if (run / "objects.jsonl").exists() else {}
+    failures = [explain(r, g, graphs.get(r["episode_id"])) for r, g in zip(rows, groups, strict=True)
+                if not r.get("success")]
+    relabelled = sum(1 for g in groups for d in g
+                     if d["kind"] == "stop" and d.get("label") and d.get("label") != d.get("accepted_label"))
+    return rows, failures, relabelled
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tools.why_failed", description=__doc__.splitlines()[0])
+    p.add_argument("runs", nargs="+", type=Path)
+    args = p.parse_args(argv)
+    try:
+        results = [(run, *run_failures(run)) for run in args.runs]
+    except UserError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for run, rows, failures, relabelled in results:
+        kinds = Counter(f.kind for f in failures)
+        print(f"{run}: {len(rows) - len(failures)} of {len(rows)} succeeded; failed: "
+              + (", ".join(f"{k} x{v}" for k, v in kinds.most_common()) or "none")
+              + f"; stops at a relabelled object: {relabelled}")
+        for f in failures:
+            print(f"  {f.episode:>6} {f.category:<8} {f.kind:<12} {f.why}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
