@@ -35,7 +35,7 @@ RECORDS = ("episodes.jsonl", "decisions.jsonl", "objects.jsonl")
 # episodes per run; an episode alone is the same as inside a list). Not `ray stop`: the namespace's
 # end ends every process Ray started (a PID namespace dies with its first process).
 CLUSTER = """
-import os, secrets, subprocess, sys, time
+import os, secrets, subprocess, sys, threading, time
 from pathlib import Path
 exec(KILL_SOURCE)
 tmp, out, ref, chunk, eval_cmd = Path(sys.argv[1]), sys.argv[2], sys.argv[3], sys.argv[4], sys.argv[5:]
@@ -44,6 +44,8 @@ subprocess.run(["ip", "link", "set", "lo", "up"], check=True)
 os.environ.update(RAY_USAGE_STATS_ENABLED="0", RAY_AUTH_TOKEN_PATH=str(tmp / "token"))
 t0 = time.monotonic()
 local = subprocess.Popen([*eval_cmd, "--out", ref, "--chunk", chunk], stdout=subprocess.DEVNULL)
+local_end = []
+threading.Thread(target=lambda: (local.wait(), local_end.append(time.monotonic())), daemon=True).start()
 ray = str(Path(sys.executable).parent / "ray")
 node = ["--node-ip-address=127.0.0.1", "--disable-usage-stats", "--object-store-memory=80000000"]
 subprocess.run([ray, "start", "--head", "--port=6391", "--num-cpus=0", "--include-dashboard=false",
@@ -56,8 +58,10 @@ done = subprocess.Popen([*eval_cmd, "--out", out, "--ray", "127.0.0.1:6391"], st
 killed = kill_a_worker_node() if os.environ.get("RTNAV_KILL_WORKER") else None
 t2 = (done.wait(), time.monotonic())[1]
 local_rc = local.wait()
+while not local_end:
+    time.sleep(0.01)
 print(f"killed raylet {killed}" if killed else "", flush=True)
-print(f"ray start {t1 - t0:.1f} s, eval through Ray {t2 - t1:.1f} s, local eval {time.monotonic() - t0:.1f} s "
+print(f"ray start {t1 - t0:.1f} s, eval through Ray {t2 - t1:.1f} s, local eval {local_end[0] - t0:.1f} s "
       f"(exit {local_rc})", flush=True)
 sys.exit(done.returncode or local_rc)
 """
@@ -118,8 +122,8 @@ def run_cluster(ray_out: Path, local_out: Path, eval_cmd: list[str], local_chunk
     tmp = Path(tempfile.mkdtemp(prefix="rtnav-ray-", dir="/tmp"))  # short: Ray's socket paths must fit
     env = {**os.environ, **({"RTNAV_KILL_WORKER": "1"} if kill else {})}
     try:
-        return subprocess.run(["unshare", "--net", "--pid", "--fork", "--mount-proc", sys.executable, "-c",
-                               CLUSTER.replace("exec(KILL_SOURCE)", KILL), str(tmp), str(ray_out), str(local_out),
+        return subprocess.run(["unshare", "--net", "--pid", "--fork", "--kill-child", "--mount-proc", sys.executable,
+                               "-c", CLUSTER.replace("exec(KILL_SOURCE)", KILL), str(tmp), str(ray_out), str(local_out),
                                str(local_chunk), *eval_cmd], capture_output=True, text=True, timeout=timeout_s,
                               env=env)
     finally:
@@ -161,8 +165,8 @@ def main() -> None:
     args = ap.parse_args()
     if not Path(EPISODES).exists():
         sys.exit(f"error: {EPISODES} is missing (make data)")
-    if shutil.which("unshare") is None or shutil.which("ip") is None:
-        sys.exit("error: needs unshare and ip, as root (a network namespace)")
+    if os.geteuid() != 0 or shutil.which("unshare") is None or shutil.which("ip") is None:
+        sys.exit("error: needs root with unshare and ip (the cluster runs in a network namespace of its own)")
     out = args.out or Path(tempfile.mkdtemp(prefix="ray-eval-"))
     t0 = time.monotonic()
     done = run_cluster(out / "ray", out / "local", eval_command(args.limit, args.max_episode_s), args.local_chunk,

@@ -68,10 +68,16 @@ def _nearest_goal_m(point: list[float], row: dict[str, Any]) -> float:
     return min(math.hypot(g[0] - point[0], g[1] - point[1]) for g in row["goal_objects"])
 
 
+def names_target(label: str, category: str) -> bool:
+    """A detector label for the target: its name, a synonym, or a label with one as a word (COCO's
+    `potted plant` for `plant`). The agent matches by embeddings too; this reads without a model."""
+    names = phrases(category)
+    return label.lower() in names or any(n in label.lower().split() for n in names)
+
+
 def target_seen(row: dict[str, Any], objects: list[dict[str, Any]]) -> str:
     """What the episode's last object graph holds under the target's names."""
-    names = set(phrases(row["object_category"]))
-    mine = [o for o in objects if o["label"].lower() in names]
+    mine = [o for o in objects if names_target(o["label"], row["object_category"])]
     if not mine:
         return f"no object labelled {row['object_category']} in the graph"
     at = [o for o in mine if is_target([o["centroid"][0], o["centroid"][2]], row)]
@@ -97,6 +103,9 @@ def explain(row: dict[str, Any], decisions: list[dict[str, Any]],
             return Failure(row["episode_id"], row["object_category"], "wrong object",
                            f"stopped at a {label} accepted by {how}, {_nearest_goal_m(last['point'], row):.1f} m "
                            f"from the nearest {row['object_category']}")
+        if target is None:
+            return Failure(row["episode_id"], row["object_category"], "other",
+                           f"stopped at a {label} accepted by {how}; the row has no truth to judge it by")
         return Failure(row["episode_id"], row["object_category"], "short",
                        f"stopped {row.get('dtg_m', math.nan):.2f} m from the success region at a target ({label}, "
                        f"{how})")
@@ -114,11 +123,19 @@ def explain(row: dict[str, Any], decisions: list[dict[str, Any]],
 def run_failures(run: Path) -> tuple[list[dict[str, Any]], list[Failure], int]:
     """The run's rows, its failures, and its stops at an object relabelled since its acceptance."""
     rows = _jsonl(run / "episodes.jsonl")
-    groups = by_episode(_jsonl(run / "decisions.jsonl"))
-    if len(groups) != len(rows):
-        raise UserError(f"{run}: {len(rows)} episode rows but decisions for {len(groups)} episodes")
-    graphs = {d["episode"]: d["objects"] for d in _jsonl(run / "objects.jsonl")} \
-        if (run / "objects.jsonl").exists() else {}
+    decisions = _jsonl(run / "decisions.jsonl")
+    dumps = _jsonl(run / "objects.jsonl") if (run / "objects.jsonl").exists() else []
+    graphs = {d["episode"]: d["objects"] for d in dumps}
+    if dumps:  # the object graph's dumps name each index's episode: join by it
+        episode_of = {d["index"]: d["episode"] for d in dumps}
+        by_id: dict[str, list[dict[str, Any]]] = {}
+        for d in decisions:
+            by_id.setdefault(episode_of.get(d["index"], "?"), []).append(d)
+        groups = [by_id.get(r["episode_id"], []) for r in rows]
+    else:  # in the order the episodes ran
+        groups = by_episode(decisions)
+        if len(groups) != len(rows):
+            raise UserError(f"{run}: {len(rows)} episode rows but decisions for {len(groups)} episodes")
     failures = [explain(r, g, graphs.get(r["episode_id"])) for r, g in zip(rows, groups, strict=True)
                 if not r.get("success")]
     relabelled = sum(1 for g in groups for d in g

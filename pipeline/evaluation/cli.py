@@ -75,6 +75,13 @@ def _check_counts(args: argparse.Namespace) -> None:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    """`kill PID` (SIGTERM) stops an eval as Ctrl-C does, at any point: a scripted eval started in the
+    background has SIGINT ignored."""
+    with sigterm_as_interrupt():
+        return _eval(args)
+
+
+def _eval(args: argparse.Namespace) -> int:
     from pipeline.evaluation.execute import run_plan
     from pipeline.evaluation.pictures import gather_pictures
     from pipeline.evaluation.plan import parse_agent, parse_modes, read_refs
@@ -113,13 +120,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
               f"{c.graph_hash}", flush=True)
     say = lambda s: print(s, flush=True)  # noqa: E731
     try:
-        with sigterm_as_interrupt():  # `kill PID` stops a scripted eval as Ctrl-C does
-            if args.ray:
-                from pipeline.evaluation.ray_runner import run_plan_ray
+        if args.ray:
+            from pipeline.evaluation.ray_runner import run_plan_ray
 
-                failed = run_plan_ray(cells, args.chunk, say, args.ray)
-            else:
-                failed = run_plan(cells, args.workers, args.chunk, say)
+            failed = run_plan_ray(cells, args.chunk, say, args.ray)
+        else:
+            failed = run_plan(cells, args.workers, args.chunk, say)
     except KeyboardInterrupt:
         print(f"interrupted: rerun the same command to complete {out} (finished episodes are kept)",
               file=sys.stderr)

@@ -30,6 +30,7 @@ from pipeline.errors import UserError
 from pipeline.evaluation.execute import CellProgress, Pending, Say, _finish, resume_and_say, say_failed
 from pipeline.evaluation.plan import Cell
 from pipeline.evaluation.ray_task import run_remote
+from pipeline.interrupt import sigterm_as_interrupt
 
 REALTIME = "rtnav_realtime"  # the custom resource of a wall-clock real run: one per node
 RETRIES = 3  # times Ray runs a task again whose worker or node was lost
@@ -102,22 +103,23 @@ def run_plan_ray(cells: list[Cell], chunk: int, say: Say, address: str, out: Tex
                 refs[task.options(**_options(s.cell)).remote(p.command(), p.name, cwd)] = p
         failed: list[Pending] = []
         try:
-            while refs:
-                ready, _ = ray.wait(list(refs), num_returns=1, timeout=POLL_S)
-                for ref in ready:
-                    p = refs.pop(ref)
-                    try:
-                        result = ray.get(ref)
-                    except Exception as exc:  # the task failed for good (retries spent): the run did not finish
-                        (p.cell.folder / f"{p.name}.log").write_text(f"error: Ray task failed: {exc}\n")
-                        result = None
-                    if result is not None:
-                        _gather(p, result)
-                    node = {"ray_node": result["node"]} if result else {}
-                    if _finish(p, result["rc"] if result else -1, **node) != "done":
-                        failed.append(p)
-                for pr in progress:
-                    pr.update()
+            with sigterm_as_interrupt():  # again: ray.init put its own SIGTERM handler in
+                while refs:
+                    ready, _ = ray.wait(list(refs), num_returns=1, timeout=POLL_S)
+                    for ref in ready:
+                        p = refs.pop(ref)
+                        try:
+                            result = ray.get(ref)
+                        except Exception as exc:  # the task failed for good (retries spent): the run did not finish
+                            (p.cell.folder / f"{p.name}.log").write_text(f"error: Ray task failed: {exc}\n")
+                            result = None
+                        if result is not None:
+                            _gather(p, result)
+                        node = {"ray_node": result["node"]} if result else {}
+                        if _finish(p, result["rc"] if result else -1, **node) != "done":
+                            failed.append(p)
+                    for pr in progress:
+                        pr.update()
         except KeyboardInterrupt:
             for ref, p in refs.items():
                 ray.cancel(ref, force=True)

@@ -32,6 +32,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -143,11 +144,11 @@ def sweep_both(look: Sequence[Score], vlm: Sequence[Score], truth: Sequence[bool
 
 
 def per_category(scores: Sequence[Score], cands: Sequence[Candidate], precision: float, fallback: float | None,
-                 min_candidates: int = MIN_PER_CATEGORY) -> dict:
+                 min_candidates: int = MIN_PER_CATEGORY) -> dict[str, Any]:
     """Each category's own threshold, chosen as the global one is on its candidates alone, where it
     has at least `min_candidates` of them and one reaches `precision`; the others fall back to the
     global threshold. With the set's acceptances under those thresholds (in-sample: optimistic)."""
-    out: dict = {"categories": {}}
+    out: dict[str, Any] = {"categories": {}}
     chosen_t: dict[str, float] = {}
     for cat in sorted({c.category for c in cands}):
         idx = [i for i, c in enumerate(cands) if c.category == cat]
@@ -166,7 +167,7 @@ def per_category(scores: Sequence[Score], cands: Sequence[Candidate], precision:
     return out
 
 
-def print_per_category(name: str, result: dict, fallback: float | None) -> None:
+def print_per_category(name: str, result: dict[str, Any], fallback: float | None) -> None:
     print(f"\n{name}, per category (own threshold with >= {MIN_PER_CATEGORY} candidates, else the global "
           f"{'-' if fallback is None else f'{fallback:.3f}'}):")
     cells = []

@@ -25,10 +25,12 @@ def _stop(index: int, end: str, label: str = "chair", accepted: str = "chair") -
             "accepted_label": accepted}
 
 
-def _write(run: Path, rows: list[dict], decisions: list[dict]) -> Path:
+def _write(run: Path, rows: list[dict], decisions: list[dict], objects: list[dict] | None = None) -> Path:
     run.mkdir()
     (run / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     (run / "decisions.jsonl").write_text("".join(json.dumps(d) + "\n" for d in decisions))
+    if objects is not None:
+        (run / "objects.jsonl").write_text("".join(json.dumps(o) + "\n" for o in objects))
     return run
 
 
@@ -56,3 +58,18 @@ def test_a_run_whose_files_disagree_is_one_error(tmp_path: Path, capsys: pytest.
     assert main([str(run)]) == 2
     assert capsys.readouterr().err.strip() == f"error: {run}: 1 episode rows but decisions for 0 episodes"
     assert main([str(tmp_path / "nope")]) == 2
+
+
+def test_what_the_object_graph_held_of_an_unaccepted_target(tmp_path: Path) -> None:
+    def graph_obj(label: str, x: float, score: float) -> dict:
+        return {"label": label, "score": score, "centroid": [x, 0.5, 0.0], "confirmed": True}
+    rows = [{**_row("1-4", False, "stop: explored"), "object_category": "plant"},
+            {**_row("1-5", False, "timeout"), "object_category": "tv"}]
+    decisions = [{"index": 5, "kind": "episode"}, {"index": 4, "kind": "episode"}]  # joined by index, not order
+    objects = [{"index": 4, "episode": "1-4", "objects": [graph_obj("potted plant", 0.2, 0.38),
+                                                           graph_obj("potted plant", 6.0, 0.30)]},
+               {"index": 5, "episode": "1-5", "objects": [graph_obj("chair", 0.0, 0.9)]}]
+    _, (plant, tv), _ = run_failures(_write(tmp_path / "run", rows, decisions, objects))
+    assert plant.kind == "explored" and "2 objects as potted plant (confirmed 2, best score 0.38), 1 at a goal " \
+        "object (best 0.38)" in plant.why
+    assert tv.kind == "timeout" and "no object labelled tv in the graph" in tv.why

@@ -22,11 +22,13 @@ from pipeline.evaluation.table import build_table
 from pipeline.interrupt import sigterm_as_interrupt
 from tests.pipeline.evaluation.builders import cell, graph_file, refs
 
+EPISODES = "data/objectnav/val_mini/val_mini.json.gz"
+
 # Stands in for `pipeline run`: finishes its episodes one by one (success on even indices), each
 # row in the stage records as it goes; on SIGTERM it stops, joins the rows and exits 0 as the
 # supervisor does. SIGINT is ignored, as in a run an eval started from a background job starts.
 FAKE_RUN = """
-import json, signal, sys, time
+import json, os, signal, sys, time
 from pathlib import Path
 run, delay, ids = Path(sys.argv[1]), float(sys.argv[2]), sys.argv[3:]
 stop = []
@@ -40,8 +42,9 @@ for k, eid in enumerate(ids):
     if stop:
         break
     i = int(eid.split("-")[1])
-    r = {"episode_id": eid, "scene_id": "rtnav/gen-1", "success": i % 2 == 0, "sct": 0.5 * (i % 2 == 0),
-         "spl": 0.4, "object_category": "bed", "completion_s": 10.0 * i, "end_reason": "stop: found"}
+    r = {"episode_id": eid, "scene_id": os.environ.get("FAKE_SCENE", "rtnav/gen-1"), "success": i % 2 == 0,
+         "sct": 0.5 * (i % 2 == 0), "spl": 0.4, "object_category": "bed", "completion_s": 10.0 * i,
+         "end_reason": "stop: found"}
     rows.append(r)
     with open(rec / "sim.jsonl", "a") as f:
         f.write(json.dumps({"key": k, **r}) + "\\n")
@@ -123,6 +126,46 @@ def test_interrupt_then_rerun_gives_the_uninterrupted_table(tmp_path: Path, fake
     assert said == [f"a real: {4 - len(marker['missing'])} of 4 episodes already finished (graph hash h1, seed "
                     "None): skipped"]
     assert _table(cut) == _table(whole)
+
+
+def _not_taken(*_: object) -> None:
+    raise AssertionError("SIGTERM reached the test's handler: the eval command did not take it")
+
+
+@pytest.mark.skipif(not Path(EPISODES).exists(), reason="no val_mini episodes (make data)")
+def test_the_eval_command_stops_on_sigterm_and_its_rerun_completes(tmp_path: Path, fake_run: dict,
+                                                                    capsys: pytest.CaptureFixture[str],
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    from pipeline.cli import main
+
+    monkeypatch.setenv("FAKE_SCENE", "rtnav/gen-1000")  # val_mini's first apartment
+
+    argv = ["eval", "--agent", f"a={graph_file(tmp_path)}", "--episodes", EPISODES, "--modes", "real", "--clock",
+            "lockstep", "--limit", "4", "--chunk", "4", "--out", str(tmp_path / "ev")]
+    fake_run["delay"] = 0.3
+    first_row = tmp_path / "ev" / "a" / "real" / "r0000" / "records" / "episodes" / "sim.jsonl"
+
+    def kill_once_running(*_: object) -> None:  # mid-run (an episode finished), as `kill PID` from a script
+        if first_row.exists():
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            os.kill(os.getpid(), signal.SIGTERM)
+    old = {signal.SIGALRM: signal.signal(signal.SIGALRM, kill_once_running),
+           signal.SIGTERM: signal.signal(signal.SIGTERM, _not_taken)}
+    signal.setitimer(signal.ITIMER_REAL, 0.05, 0.05)
+    try:
+        assert main(argv) == 130
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+    assert "interrupted: rerun the same command" in capsys.readouterr().err
+    marker = json.loads((tmp_path / "ev" / "a" / "real" / "r0000.json").read_text())
+    assert marker["state"] == "interrupted" and 0 < len(marker["missing"]) < 4
+    fake_run["delay"] = 0.0
+    assert main(argv) == 0
+    rows = [json.loads(r)["episode_id"] for f in sorted((tmp_path / "ev" / "a" / "real").glob("r*/episodes.jsonl"))
+            for r in f.read_text().splitlines()]
+    assert sorted(rows) == ["0-0", "0-2", "0-4", "0-6"]  # each once: the finished kept, the rest run
 
 
 def test_a_run_is_told_its_window() -> None:
