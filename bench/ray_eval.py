@@ -1,7 +1,8 @@
 """`eval --ray` against a local eval of the same lockstep episodes, at scale. A Ray cluster on
 127.0.0.1 (a head with no CPU of its own, two worker nodes of one CPU each) runs inside network and
 PID namespaces of its own (`unshare --net --pid --fork --mount-proc`, the loopback interface alone
-up: Ray cannot reach any other host, and the namespace's end ends every process Ray started). The
+up: Ray cannot reach any other host, and the namespace's end ends every process Ray started) and a
+/dev/shm of its own (a PID namespace must not share the runs' segments: SHM below). The
 eval through Ray and a local eval of the same episodes run side by side; compared: `table.json`'s
 agents, and each episode's records (`episodes.jsonl`, `decisions.jsonl`, `objects.jsonl`). With
 --kill, one worker node is killed while it runs an episode: its task must run again on the other,
@@ -30,6 +31,11 @@ from typing import Any
 EPISODES = "data/objectnav/val_mini/val_mini.json.gz"
 RECORDS = ("episodes.jsonl", "decisions.jsonl", "objects.jsonl")
 
+# SHM: a /dev/shm of the namespace's own. A run's start sweeps `rtnav.*` segments whose creator is
+# dead, judged by pid and start time: across PID namespaces a live creator looks dead, so without it
+# the runs in here would unlink the segments of runs outside (seen: a planner's `state` channel gone
+# under a lockstep eval beside this bench), and the other way round.
+#
 # Runs inside the namespaces: loopback up, a token for Ray's authentication, the head and both
 # workers, the eval through them; meanwhile the local eval of the same episodes (--chunk K: K
 # episodes per run; an episode alone is the same as inside a list). Not `ray stop`: the namespace's
@@ -40,6 +46,7 @@ from pathlib import Path
 exec(KILL_SOURCE)
 tmp, out, ref, chunk, eval_cmd = Path(sys.argv[1]), sys.argv[2], sys.argv[3], sys.argv[4], sys.argv[5:]
 subprocess.run(["ip", "link", "set", "lo", "up"], check=True)
+subprocess.run(["mount", "-t", "tmpfs", "-o", "mode=1777", "tmpfs", "/dev/shm"], check=True)  # see SHM below
 (tmp / "token").write_text(secrets.token_hex(32))
 os.environ.update(RAY_USAGE_STATS_ENABLED="0", RAY_AUTH_TOKEN_PATH=str(tmp / "token"))
 t0 = time.monotonic()
