@@ -22,13 +22,11 @@ from pipeline.evaluation.table import build_table
 from pipeline.interrupt import sigterm_as_interrupt
 from tests.pipeline.evaluation.builders import cell, graph_file, refs
 
-EPISODES = "data/objectnav/val_mini/val_mini.json.gz"
-
 # Stands in for `pipeline run`: finishes its episodes one by one (success on even indices), each
 # row in the stage records as it goes; on SIGTERM it stops, joins the rows and exits 0 as the
 # supervisor does. SIGINT is ignored, as in a run an eval started from a background job starts.
 FAKE_RUN = """
-import json, os, signal, sys, time
+import json, signal, sys, time
 from pathlib import Path
 run, delay, ids = Path(sys.argv[1]), float(sys.argv[2]), sys.argv[3:]
 stop = []
@@ -42,7 +40,7 @@ for k, eid in enumerate(ids):
     if stop:
         break
     i = int(eid.split("-")[1])
-    r = {"episode_id": eid, "scene_id": os.environ.get("FAKE_SCENE", "rtnav/gen-1"), "success": i % 2 == 0,
+    r = {"episode_id": eid, "scene_id": "rtnav/gen-1", "success": i % 2 == 0,
          "sct": 0.5 * (i % 2 == 0), "spl": 0.4, "object_category": "bed", "completion_s": 10.0 * i,
          "end_reason": "stop: found"}
     rows.append(r)
@@ -132,16 +130,17 @@ def _not_taken(*_: object) -> None:
     raise AssertionError("SIGTERM reached the test's handler: the eval command did not take it")
 
 
-@pytest.mark.skipif(not Path(EPISODES).exists(), reason="no val_mini episodes (make data)")
 def test_the_eval_command_stops_on_sigterm_and_its_rerun_completes(tmp_path: Path, fake_run: dict,
                                                                     capsys: pytest.CaptureFixture[str],
                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     from pipeline.cli import main
+    from pipeline.evaluation import plan
 
-    monkeypatch.setenv("FAKE_SCENE", "rtnav/gen-1000")  # val_mini's first apartment
-
-    argv = ["eval", "--agent", f"a={graph_file(tmp_path)}", "--episodes", EPISODES, "--modes", "real", "--clock",
-            "lockstep", "--limit", "4", "--chunk", "4", "--out", str(tmp_path / "ev")]
+    episodes = tmp_path / "e.json.gz"
+    episodes.write_bytes(b"")  # read by the stand-in below, not by the simulator
+    monkeypatch.setattr(plan, "read_refs", lambda path: refs(8))
+    argv = ["eval", "--agent", f"a={graph_file(tmp_path)}", "--episodes", str(episodes), "--modes", "real",
+            "--clock", "lockstep", "--limit", "4", "--chunk", "4", "--out", str(tmp_path / "ev")]
     fake_run["delay"] = 0.3
     first_row = tmp_path / "ev" / "a" / "real" / "r0000" / "records" / "episodes" / "sim.jsonl"
 
