@@ -48,9 +48,10 @@ def test_rtnav_reaches_its_target_in_real_time(tmp_path: Path, episode_file: str
     # the world kept its 30 Hz beside the whole agent, as well as this machine's renderer allows: a
     # 320x240 lit render with masks takes 42 ms p50 on the slowest 2-vCPU VM measured (Xeon @ 2.0 GHz,
     # docs/results/render), more than a 33 ms tick, so each render step (one in three) can miss a
-    # tick: 8.7% were missed over 10 episodes there (docs/results/agent-oracle), 0.02-0.16% on the
-    # faster machines before. The bound catches a world that stalls, not a slow VM.
-    assert summary["success_rate"] == 1.0 and summary["sim_missed_ticks_fraction"] < 0.2, summary
+    # tick: 8.7% were missed over 10 episodes there (docs/results/agent-oracle), 23.1% in this one
+    # episode on a clean-clone CI run there (e73d1af), 0.02-0.16% on the faster machines before. The
+    # bound catches a world that stalls (nearly every tick missed), not a slow VM.
+    assert summary["success_rate"] == 1.0 and summary["sim_missed_ticks_fraction"] < 0.5, summary
 
 
 # Not in `make test` (`make test-long`): its outcome rides on the wall clock. The 10 Hz planner decides
