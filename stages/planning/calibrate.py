@@ -157,13 +157,11 @@ def per_category(scores: Sequence[Score], cands: Sequence[Candidate], precision:
         if pick is not None:
             chosen_t[cat] = pick["threshold"]
         out["categories"][cat] = {"candidates": len(idx), "targets": sum(truth), "chosen": pick}
-    thresholds = [chosen_t.get(c.category, fallback) for c in cands]
-    tp = sum(1 for s, t, c in zip(scores, thresholds, cands, strict=True)
-             if s is not None and t is not None and s >= t and c.truth)
-    fp = sum(1 for s, t, c in zip(scores, thresholds, cands, strict=True)
-             if s is not None and t is not None and s >= t and not c.truth)
+    accepted = [s is not None and t is not None and s >= t
+                for s, t in zip(scores, (chosen_t.get(c.category, fallback) for c in cands), strict=True)]
+    tp = sum(a and c.truth for a, c in zip(accepted, cands, strict=True))
     out["thresholds"] = chosen_t
-    out["pooled"] = row(tp, fp, sum(c.truth for c in cands))
+    out["pooled"] = row(tp, sum(accepted) - tp, sum(c.truth for c in cands))
     return out
 
 
