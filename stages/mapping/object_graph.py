@@ -23,9 +23,11 @@ Rules, with their parameters in `GraphConfig`:
   blacklisted for good: it still absorbs detections (so they do not spawn a twin) but is never
   confirmed or given a goal again, and an object merged with it inherits the blacklist.
 - Goal: the closest voxel point (in x, z) to the agent of the largest DBSCAN cluster (eps 0.2 m,
-  100 points, VLFM) of the object's points. DBSCAN runs on the voxel points weighted by their point
-  counts (min_samples counts weights), which is close to clustering the raw points and far cheaper.
-  If DBSCAN finds only noise, all the points are used.
+  100 points, VLFM) of the points that detections of the object's own label brought. An object of
+  another label merged in (a plant whose box masks bled onto the bed beside it) adds its votes and
+  points, but not its place: the bed's goal is on the bed. DBSCAN runs on the voxel points weighted
+  by their point counts (min_samples counts weights), which is close to clustering the raw points
+  and far cheaper. If DBSCAN finds only noise, all the label's points are used.
 """
 
 from __future__ import annotations
@@ -154,7 +156,10 @@ class GraphObject:
     confirmed: bool = False
     last_frame: int = -1
     best: BestSeen | None = None  # the detection it was best seen in (boxes given to add_detection only)
-    _goal_cluster: np.ndarray | None = field(default=None, repr=False)  # cached voxel points of the goal cluster
+    # the voxels each label's detections brought (their union is `voxels`): the goal is the label's own
+    label_voxels: dict[str, VoxelSet] = field(default_factory=dict, repr=False)
+    # cached (label, voxel points of the goal cluster): a new detection or a relabelling makes it stale
+    _goal_cluster: tuple[str, np.ndarray] | None = field(default=None, repr=False)
 
     @property
     def label(self) -> str:
@@ -255,6 +260,7 @@ class ObjectGraph:
         else:
             obj.voxels = obj.voxels.merged(det)
             obj._goal_cluster = None
+        obj.label_voxels[label] = obj.label_voxels[label].merged(det) if label in obj.label_voxels else det
         obj.votes[label] = obj.votes.get(label, 0.0) + float(score)
         obj.best_scores[label] = max(obj.best_scores.get(label, 0.0), float(score))
         obj.n_detections += 1
@@ -308,9 +314,10 @@ class ObjectGraph:
 
     # -- internals -------------------------------------------------------------------------------
     def _goal_cluster(self, obj: GraphObject) -> np.ndarray:
-        if obj._goal_cluster is not None:
-            return obj._goal_cluster
-        vox = obj.voxels
+        label = obj.label
+        if obj._goal_cluster is not None and obj._goal_cluster[0] == label:
+            return obj._goal_cluster[1]
+        vox = obj.label_voxels.get(label, obj.voxels)
         weights = vox.firm if vox.firm.any() else vox.counts
         use = weights > 0
         pts, w = vox.points[use], weights[use]
@@ -319,7 +326,7 @@ class ObjectGraph:
         if (labels >= 0).any():
             sizes = np.bincount(labels[labels >= 0], weights=w[labels >= 0])
             pts = pts[labels == int(np.argmax(sizes))]
-        obj._goal_cluster = pts
+        obj._goal_cluster = (label, pts)
         return pts
 
     def _add_view(self, obj: GraphObject, view: View) -> bool:
@@ -374,6 +381,8 @@ class ObjectGraph:
             keep._goal_cluster = None
             for k, v in gone.votes.items():
                 keep.votes[k] = keep.votes.get(k, 0.0) + v
+            for k, vox in gone.label_voxels.items():
+                keep.label_voxels[k] = keep.label_voxels[k].merged(vox) if k in keep.label_voxels else vox
             for k, v in gone.best_scores.items():
                 keep.best_scores[k] = max(keep.best_scores.get(k, 0.0), v)
             for v in gone.views:

@@ -156,7 +156,8 @@ class PolicyConfig(BaseModel):
     # from the target's goal point (its surface): view points lie within 1 m of the object; chosen on val_mini
     stop_radius_m: float = Field(default=0.5, gt=0)
     stall_radius_m: float = Field(default=1.2, gt=0)
-    stall_s: float = Field(default=5.0, ge=0)
+    stall_s: float = Field(default=5.0, ge=0)  # within stall_radius_m and no nearer by stall_progress_m this long
+    stall_progress_m: float = Field(default=0.1, gt=0)
     goal_moved_m: float = Field(default=0.2, ge=0)  # a target's goal point moving farther is a new goal
     progress_m: float = Field(default=0.15, gt=0)
     progress_s: float = Field(default=20.0, gt=0)
@@ -636,12 +637,17 @@ class RtnavPolicy:
         if d <= cfg.stop_radius_m:
             self._stop(view, records, "found", f"within {d:.2f} m of the {cur.label}", **labels)
             return
-        if d <= cfg.stall_radius_m:
-            ap.near_since = ap.near_since if ap.near_since is not None else view.now_s
-            if view.now_s - ap.near_since >= cfg.stall_s:
-                self._stop(view, records, "found", f"stalled {d:.2f} m from the {cur.label}", **labels)
-        else:
-            ap.near_since = None
+        if d > cfg.stall_radius_m:
+            ap.near_since, ap.near_best_m = None, math.inf
+            return
+        if view.nav is not None and view.nav.goal_id == self.goal.id and view.nav.state == "arrived":
+            # the path's end is the navigable point nearest the goal: nearer is off the map's free space
+            self._stop(view, records, "found", f"as near as the map allows: {d:.2f} m from the {cur.label}", **labels)
+            return
+        if ap.near_since is None or d < ap.near_best_m - cfg.stall_progress_m:
+            ap.near_since, ap.near_best_m = view.now_s, d  # still getting nearer (round a corner, say)
+        elif view.now_s - ap.near_since >= cfg.stall_s:
+            self._stop(view, records, "found", f"stalled {d:.2f} m from the {cur.label}", **labels)
 
     def _drop_relabelled(self, view: View, records: Records, obj: m.MapObject) -> None:
         """A provisional target the object graph's votes relabelled to none of the target's labels: it

@@ -70,7 +70,10 @@ class Exploring:
 @dataclass
 class Approaching:
     progress: ProgressWatchdog
-    near_since: float | None = None  # within the stall radius since
+    # within the stall radius: since when the robot has come no nearer the goal than `near_best_m`
+    # (less `stall_progress_m`); any real progress restarts it
+    near_since: float | None = None
+    near_best_m: float = float("inf")
     phase: Phase = field(default=Phase.APPROACH, init=False)
 
 

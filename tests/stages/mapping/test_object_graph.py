@@ -149,6 +149,24 @@ def test_goal_ignores_provisional_points_when_firm_ones_exist() -> None:
     assert gx == pytest.approx(2.8, abs=0.06)  # not the provisional points' 2.5
 
 
+def test_goal_is_on_the_points_of_the_objects_own_label() -> None:
+    """A plant beside a bed whose boxes' masks bled onto the bed merges into it (strong overlap);
+    the bed's goal stays on the bed (2-1 at da87e61 stopped at the plant, 1.1 m from the bed)."""
+    g = ObjectGraph()
+    bed = blob((3.0, 0.5, 0.0), size=0.6, n=4000)
+    oid = g.add_detection("bed", 0.9, bed, 1, POSE)
+    # the plant's detection: its own points (nearer the agent) and the bed's where its mask bled
+    plant = np.concatenate([blob((1.9, 0.5, 0.0), size=0.4, n=3500, seed=1), bed[:3000]])
+    assert g.add_detection("plant", 0.6, plant, 2, POSE) == oid and g.get(oid).label == "bed"
+    gx, _ = g.goal_point(oid, (0.0, 0.0))
+    assert gx == pytest.approx(2.7, abs=0.06)  # the bed's near face, not the plant's 1.7
+    # relabelled by the votes: the goal follows the new label's points (its largest cluster)
+    g.add_detection("plant", 0.9, plant, 3, POSE)
+    assert g.get(oid).label == "plant"
+    gx, _ = g.goal_point(oid, (0.0, 0.0))
+    assert gx == pytest.approx(1.7, abs=0.06)
+
+
 def test_objects_bridged_by_a_detection_merge() -> None:
     g = ObjectGraph()
     a = g.add_detection("table", 0.8, blob((3.0, 0.5, 0.0)), 1, POSE)

@@ -354,6 +354,40 @@ def test_a_second_approach_starts_with_a_fresh_stall_timer() -> None:
     assert d.goal.kind == "stop" and d.goal.reason == "found" and "stalled" in d.records[-1]["reason"]
 
 
+def approaching(target: m.MapObject) -> tuple[RtnavPolicy, float]:
+    """A policy approaching `target` (accepted from 2 m, not provisional); returns it and the time."""
+    p = RtnavPolicy()
+    t = spun(p)
+    (verify,) = [r for r in p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[target])).requests if r.kind == "verify"]
+    p.tick(view(t + 0.1, frontiers=[(5.0, 0.0)], objects=[target], answers=[answer(verify.id, "verify", p_yes=0.95)]))
+    assert p.phase == "approach"
+    return p, t + 0.2
+
+
+def test_getting_nearer_inside_the_stall_radius_is_no_stall() -> None:
+    """Round a corner near the goal (0-8 at da87e61 stopped 0.97 m from a TV it was still driving
+    towards): the stall stop waits for 5 s with no 0.1 m of progress, not 5 s near the goal."""
+    p, t = approaching(obj(7, "couch", 0.0, -2.0))
+    for k, d_m in enumerate((1.15, 1.0, 0.85, 0.7, 0.55)):  # 0.15 m nearer each second, 4 s near it
+        d = p.tick(view(t + k, (0.0, d_m - 2.0, 0.0), objects=[obj(7, "couch", 0.0, -2.0)]))
+        assert d.goal.kind == "point", d.records
+    d = p.tick(view(t + 8.9, (0.0, -1.45, 0.0), objects=[obj(7, "couch", 0.0, -2.0)]))
+    assert d.goal.kind == "point"  # near it for 8.9 s, but no nearer for 4.9 s
+    d = p.tick(view(t + 9.1, (0.0, -1.47, 0.0), objects=[obj(7, "couch", 0.0, -2.0)]))
+    assert d.goal.kind == "stop" and d.records[-1]["reason"] == "stalled 0.53 m from the couch"
+
+
+def test_navigation_arrived_inside_the_stall_radius_stops_at_once() -> None:
+    p, t = approaching(obj(7, "couch", 0.0, -2.0))
+    goal = p.tick(view(t, (0.0, -1.0, 0.0), objects=[obj(7, "couch", 0.0, -2.0)])).goal
+    d = p.tick(view(t + 0.1, (0.0, -1.0, 0.0), objects=[obj(7, "couch", 0.0, -2.0)], nav=nav(goal.id, "arrived")))
+    assert d.goal.kind == "stop" and d.records[-1]["reason"] == "as near as the map allows: 1.00 m from the couch"
+    # outside it, arrival is no stop: the goal moved off the path's end
+    p, t = approaching(obj(7, "couch", 0.0, -2.0))
+    goal = p.tick(view(t, (0.0, 0.0, 0.0), objects=[obj(7, "couch", 0.0, -2.0)])).goal
+    assert p.tick(view(t + 0.1, objects=[obj(7, "couch", 0.0, -2.0)], nav=nav(goal.id, "arrived"))).goal.kind == "point"
+
+
 def test_a_provisional_target_relabelled_by_the_graph_is_dropped_and_verified_afresh_if_it_turns_back() -> None:
     p = RtnavPolicy()
     t = spun(p)
