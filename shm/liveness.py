@@ -35,6 +35,15 @@ def is_alive(pid: int, start_time: int) -> bool:
 _SELF: tuple[int, int] | None = None
 
 
+def pid_namespace() -> int:
+    """This process's PID namespace (the inode of /proc/self/ns/pid; 0 where unreadable). Pids and
+    the liveness judged from them mean something only inside the namespace that issued them."""
+    try:
+        return os.stat("/proc/self/ns/pid").st_ino
+    except OSError:
+        return 0
+
+
 def self_identity() -> tuple[int, int]:
     """(pid, start time) of this process, refreshed after a fork."""
     global _SELF

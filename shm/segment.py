@@ -1,7 +1,9 @@
 """A named POSIX shared-memory segment holding one channel: header page, reader table, cells.
 
 Page 0 is the header: magic, kind, the creator's and the writer's identities (pid + start time),
-the layout as JSON, the published sequence number, a bitmask of readers waiting for a wake-up.
+the layout as JSON, the published sequence number, a bitmask of readers waiting for a wake-up, and
+the creator's PID namespace (a sweep judges the creator by its pid only inside that namespace: a
+container sharing /dev/shm with its own pids must not take a live creator for a dead one).
 Then a table of reader entries (identity, cursor, drop count), one POSIX semaphore each for
 wake-ups. Cells follow from 4096.
 """
@@ -19,12 +21,12 @@ import posix_ipc
 from shm.atomic import compare_exchange, fetch_and, fetch_or, load_acquire, load_seq_cst, store_release
 from shm.errors import ChannelNotFound, LayoutMismatch, ReadersFull, SpecError, WriterConflict
 from shm.layout import CellLayout, MessageSpec
-from shm.liveness import identity_alive, identity_pid, self_word
+from shm.liveness import identity_alive, identity_pid, pid_namespace, self_word
 from shm.names import segment_name, semaphore_name
 
 MAGIC = int.from_bytes(b"RTNAVSH1", "little")
 (OFF_MAGIC, OFF_KIND, OFF_CREATOR, OFF_WRITER, OFF_LAYOUT_LEN, OFF_PUBLISHED, OFF_WRITER_WAITING,
- OFF_WAITERS) = (0, 8, 16, 24, 32, 40, 48, 56)
+ OFF_WAITERS, OFF_PIDNS) = (0, 8, 16, 24, 32, 40, 48, 56, 64)
 OFF_LAYOUT = 128
 LAYOUT_MAX = 2048 - OFF_LAYOUT
 OFF_READERS = 2048
@@ -84,6 +86,7 @@ class Segment:
         finally:
             shm.close_fd()
         me = self_word()
+        store_release(mm, OFF_PIDNS, pid_namespace())  # before the creator: a sweep reads them in that order
         store_release(mm, OFF_CREATOR, me)
         sem_names = [semaphore_name(name, f"r{i}", identity_pid(me)) for i in range(max_readers)]
         sem_names.append(semaphore_name(name, "w", identity_pid(me)))
