@@ -1,6 +1,6 @@
 """Why each failed episode of a run failed, one line each, from its rows and `decisions.jsonl`.
 
-    python -m tools.why_failed RUN [RUN ...]
+    python -m tools.why_failed RUN [RUN ...]     # run folders, or folders holding them (an eval's)
 
 An episode's last accepted object is judged by the oracle stand-in's rule (its point within the
 row's `goal_radius_m` of a goal object, the sim's truth): a stop `found` at an object that is not a
@@ -143,12 +143,23 @@ def run_failures(run: Path) -> tuple[list[dict[str, Any]], list[Failure], int]:
     return rows, failures, relabelled
 
 
+def run_folders(path: Path) -> list[Path]:
+    """`path` if it is a run folder (it has `episodes.jsonl`), else the run folders under it (an
+    eval's `NAME/MODE/rNNNN/`), in order; none is an error naming the path."""
+    if (path / "episodes.jsonl").exists():
+        return [path]
+    found = sorted(f.parent for f in path.rglob("episodes.jsonl")) if path.is_dir() else []
+    if not found:
+        raise UserError(f"{path}: no run folder (episodes.jsonl) in it or under it")
+    return found
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools.why_failed", description=__doc__.splitlines()[0])
     p.add_argument("runs", nargs="+", type=Path)
     args = p.parse_args(argv)
     try:
-        results = [(run, *run_failures(run)) for run in args.runs]
+        results = [(run, *run_failures(run)) for path in args.runs for run in run_folders(path)]
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -159,6 +170,12 @@ def main(argv: list[str] | None = None) -> int:
               + f"; stops at a relabelled object: {relabelled}")
         for f in failures:
             print(f"  {f.episode:>6} {f.category:<8} {f.kind:<12} {f.why}")
+    if len(results) > 1:
+        n = sum(len(rows) for _, rows, _, _ in results)
+        kinds = Counter(f.kind for _, _, failures, _ in results for f in failures)
+        print(f"all {len(results)} runs: {n - sum(kinds.values())} of {n} succeeded; failed: "
+              + (", ".join(f"{k} x{v}" for k, v in kinds.most_common()) or "none")
+              + f"; stops at a relabelled object: {sum(r for *_, r in results)}")
     return 0
 
 

@@ -60,6 +60,25 @@ def test_a_run_whose_files_disagree_is_one_error(tmp_path: Path, capsys: pytest.
     assert main([str(tmp_path / "nope")]) == 2
 
 
+def test_an_eval_folder_is_read_run_by_run_with_a_total(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    runs = tmp_path / "eval" / "rtnav" / "real"
+    runs.mkdir(parents=True)
+    (runs / "episodes").mkdir()  # the pictures' folder: no run
+    _write(runs / "r0000", [_row("0-0", True, "stop: found", 0.05)],
+           [{"index": 0, "kind": "episode"}, _accept(0, [0.5, 0.0]), _stop(0, "found")])
+    _write(runs / "r0001", [_row("0-1", False, "stop: found", 0.2)],
+           [{"index": 1, "kind": "episode"}, _accept(1, [0.0, 0.7]), _stop(1, "found")])
+    assert main([str(tmp_path / "eval")]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert [ln.split(":")[0] for ln in out if not ln.startswith(" ")] == [str(runs / "r0000"), str(runs / "r0001"),
+                                                                          "all 2 runs"]
+    assert out[-1] == "all 2 runs: 1 of 2 succeeded; failed: short x1; stops at a relabelled object: 0"
+    (tmp_path / "empty").mkdir()
+    assert main([str(tmp_path / "empty")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"error: {tmp_path / 'empty'}: no run folder (episodes.jsonl) in it or under it"
+
+
 def test_what_the_object_graph_held_of_an_unaccepted_target(tmp_path: Path) -> None:
     def graph_obj(label: str, x: float, score: float) -> dict:
         return {"label": label, "score": score, "centroid": [x, 0.5, 0.0], "confirmed": True}
