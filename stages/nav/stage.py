@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from pydantic import Field
 
 from pipeline.choice import Choice
 from pipeline.stage import Inputs, Out, Outputs, Stage, StageContext, StageParams
@@ -35,6 +36,9 @@ ExecutorConfig = Choice(VelocityConfig, DiscreteConfig)
 
 class NavParams(StageParams):
     executor: ExecutorConfig = VelocityConfig()
+    # a collision marks an obstacle this far beyond the robot's radius, straight ahead (the sim says
+    # only that the step was blocked, not where); the path stage blocks a disc of the radius round it
+    bump_margin_m: float = Field(default=0.1, ge=0)
 
 
 def executor_for(cfg: VelocityConfig | DiscreteConfig) -> Executor:
@@ -70,7 +74,7 @@ class NavStage(Stage):
         ex = self.executor
         blocked = isinstance(ex, DiscreteExecutor) and ex.cfg.per_frame and ex.take_bump(Pose(x, z, yaw, pitch))
         if s.collided or blocked:  # the map missed an obstacle: remember it just ahead, for the path stage
-            ahead = s.limits.radius + 0.1
+            ahead = s.limits.radius + self.p.bump_margin_m
             self.bumps.append((round(x - math.sin(yaw) * ahead, 3), round(z - math.cos(yaw) * ahead, 3)))
         goal: m.GoalMeta | None = goal_msg.meta if goal_msg is not None and goal_msg.meta.index == s.index else None
         path: m.PathMeta | None = None

@@ -77,3 +77,11 @@ def test_discrete_mode_can_wait_for_a_path_planned_on_the_frame_and_every_bump()
                      "goal": g}) is None  # the path has not seen the bump yet
     out = nav.step({"state": state(6, cmd_step=5), "path": path(LEFT, map_step=6, bumps=1), "goal": g})
     assert out["cmd"].meta.action == "TURN_LEFT"
+
+
+def test_the_bump_margin_is_a_param() -> None:
+    nav = NavStage.for_test({"bump_margin_m": 0.0}, dims={"P": 64})
+    g = goal("point", 1, 0.0, -3.0)
+    nav.step({"state": state(1), "path": path(AHEAD), "goal": g})
+    out = nav.step({"state": state(2, collided=True), "path": path(AHEAD), "goal": g})
+    assert np.allclose(out["nav_status"].meta.bumps[0], (0.0, -0.18))  # at the robot's radius
