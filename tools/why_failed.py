@@ -170,12 +170,17 @@ def main(argv: list[str] | None = None) -> int:
               + f"; stops at a relabelled object: {relabelled}")
         for f in failures:
             print(f"  {f.episode:>6} {f.category:<8} {f.kind:<12} {f.why}")
-    if len(results) > 1:
-        n = sum(len(rows) for _, rows, _, _ in results)
-        kinds = Counter(f.kind for _, _, failures, _ in results for f in failures)
-        print(f"all {len(results)} runs: {n - sum(kinds.values())} of {n} succeeded; failed: "
+    groups: dict[Path, list] = {}  # an eval's runs of one agent and mode share a folder: a total each
+    for r in results:
+        groups.setdefault(r[0].parent, []).append(r)
+    for parent, group in groups.items():
+        if len(group) < 2:
+            continue
+        n = sum(len(rows) for _, rows, _, _ in group)
+        kinds = Counter(f.kind for _, _, failures, _ in group for f in failures)
+        print(f"{parent}: all {len(group)} runs: {n - sum(kinds.values())} of {n} succeeded; failed: "
               + (", ".join(f"{k} x{v}" for k, v in kinds.most_common()) or "none")
-              + f"; stops at a relabelled object: {sum(r for *_, r in results)}")
+              + f"; stops at a relabelled object: {sum(r for *_, r in group)}")
     return 0
 
 

@@ -624,6 +624,7 @@ class RtnavPolicy:
         d = dist(view.pose[:2], goal)
         if self.goal.kind != "point" or dist((self.goal.x, self.goal.z), goal) > cfg.goal_moved_m:
             self._set_goal(view, "point", f"approach {cur.label}", goal, cfg.stop_radius_m / 2)
+            ap.near_since = None  # a new goal point: progress is measured towards it afresh
         if view.nav is not None and view.nav.goal_id == self.goal.id and view.nav.state == "unreachable":
             self._give_up_target(view, records, cur, "target_unreachable", "no path to the target")
             return
@@ -638,14 +639,16 @@ class RtnavPolicy:
             self._stop(view, records, "found", f"within {d:.2f} m of the {cur.label}", **labels)
             return
         if d > cfg.stall_radius_m:
-            ap.near_since, ap.near_best_m = None, math.inf
+            ap.near_since = None
             return
-        if view.nav is not None and view.nav.goal_id == self.goal.id and view.nav.state == "arrived":
-            # the path's end is the navigable point nearest the goal: nearer is off the map's free space
-            self._stop(view, records, "found", f"as near as the map allows: {d:.2f} m from the {cur.label}", **labels)
-            return
-        if ap.near_since is None or d < ap.near_best_m - cfg.stall_progress_m:
-            ap.near_since, ap.near_best_m = view.now_s, d  # still getting nearer (round a corner, say)
+        # progress: nearer the goal, or less of the path to it left (round a corner the robot may
+        # first move away from the goal while its path shortens)
+        nav = view.nav
+        left = nav.remaining_m if nav is not None and nav.goal_id == self.goal.id and nav.state == "following" \
+            else math.inf
+        p = cfg.stall_progress_m
+        if ap.near_since is None or d < ap.near_best_m - p or left < ap.near_best_path_m - p:
+            ap.near_since, ap.near_best_m, ap.near_best_path_m = view.now_s, d, left
         elif view.now_s - ap.near_since >= cfg.stall_s:
             self._stop(view, records, "found", f"stalled {d:.2f} m from the {cur.label}", **labels)
 

@@ -70,10 +70,11 @@ class Exploring:
 @dataclass
 class Approaching:
     progress: ProgressWatchdog
-    # within the stall radius: since when the robot has come no nearer the goal than `near_best_m`
-    # (less `stall_progress_m`); any real progress restarts it
+    # within the stall radius: since when the robot has come no nearer the goal than `near_best_m`,
+    # nor shortened its path below `near_best_path_m` (less `stall_progress_m`); progress restarts it
     near_since: float | None = None
     near_best_m: float = float("inf")
+    near_best_path_m: float = float("inf")
     phase: Phase = field(default=Phase.APPROACH, init=False)
 
 

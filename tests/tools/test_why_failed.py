@@ -68,11 +68,15 @@ def test_an_eval_folder_is_read_run_by_run_with_a_total(tmp_path: Path, capsys: 
            [{"index": 0, "kind": "episode"}, _accept(0, [0.5, 0.0]), _stop(0, "found")])
     _write(runs / "r0001", [_row("0-1", False, "stop: found", 0.2)],
            [{"index": 1, "kind": "episode"}, _accept(1, [0.0, 0.7]), _stop(1, "found")])
+    other = tmp_path / "eval" / "seq" / "real"
+    other.mkdir(parents=True)
+    _write(other / "r0000", [_row("0-0", False, "stop: found", 0.2)],
+           [{"index": 0, "kind": "episode"}, _accept(0, [0.0, 0.7]), _stop(0, "found")])
     assert main([str(tmp_path / "eval")]) == 0
-    out = capsys.readouterr().out.splitlines()
-    assert [ln.split(":")[0] for ln in out if not ln.startswith(" ")] == [str(runs / "r0000"), str(runs / "r0001"),
-                                                                          "all 2 runs"]
-    assert out[-1] == "all 2 runs: 1 of 2 succeeded; failed: short x1; stops at a relabelled object: 0"
+    out = [ln for ln in capsys.readouterr().out.splitlines() if not ln.startswith(" ")]
+    assert [ln.split(":")[0] for ln in out] == [str(runs / "r0000"), str(runs / "r0001"), str(other / "r0000"),
+                                                str(runs)]  # a total per agent and mode, not pooled
+    assert out[-1] == f"{runs}: all 2 runs: 1 of 2 succeeded; failed: short x1; stops at a relabelled object: 0"
     (tmp_path / "empty").mkdir()
     assert main([str(tmp_path / "empty")]) == 2
     err = capsys.readouterr().err.strip()

@@ -156,15 +156,16 @@ def test_goal_is_on_the_points_of_the_objects_own_label() -> None:
     bed = blob((3.0, 0.5, 0.0), size=0.6, n=4000)
     oid = g.add_detection("bed", 0.9, bed, 1, POSE)
     # the plant's detection: its own points (nearer the agent) and the bed's where its mask bled
-    plant = np.concatenate([blob((1.9, 0.5, 0.0), size=0.4, n=3500, seed=1), bed[:3000]])
+    # touching it: one DBSCAN cluster with the bed, whose nearest point was the plant's
+    plant = np.concatenate([blob((2.45, 0.5, 0.0), size=0.4, n=3500, seed=1), bed[:3000]])
     assert g.add_detection("plant", 0.6, plant, 2, POSE) == oid and g.get(oid).label == "bed"
     gx, _ = g.goal_point(oid, (0.0, 0.0))
-    assert gx == pytest.approx(2.7, abs=0.06)  # the bed's near face, not the plant's 1.7
-    # relabelled by the votes: the goal follows the new label's points (its largest cluster)
+    assert gx == pytest.approx(2.7, abs=0.06)  # the bed's near face, not the plant's 2.25
+    # relabelled by the votes: the goal follows the new label's points
     g.add_detection("plant", 0.9, plant, 3, POSE)
     assert g.get(oid).label == "plant"
     gx, _ = g.goal_point(oid, (0.0, 0.0))
-    assert gx == pytest.approx(1.7, abs=0.06)
+    assert gx == pytest.approx(2.25, abs=0.06)
 
 
 def test_objects_bridged_by_a_detection_merge() -> None:

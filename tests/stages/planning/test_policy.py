@@ -377,15 +377,20 @@ def test_getting_nearer_inside_the_stall_radius_is_no_stall() -> None:
     assert d.goal.kind == "stop" and d.records[-1]["reason"] == "stalled 0.53 m from the couch"
 
 
-def test_navigation_arrived_inside_the_stall_radius_stops_at_once() -> None:
+def test_a_shortening_path_or_a_moved_goal_point_is_no_stall() -> None:
     p, t = approaching(obj(7, "couch", 0.0, -2.0))
     goal = p.tick(view(t, (0.0, -1.0, 0.0), objects=[obj(7, "couch", 0.0, -2.0)])).goal
-    d = p.tick(view(t + 0.1, (0.0, -1.0, 0.0), objects=[obj(7, "couch", 0.0, -2.0)], nav=nav(goal.id, "arrived")))
-    assert d.goal.kind == "stop" and d.records[-1]["reason"] == "as near as the map allows: 1.00 m from the couch"
-    # outside it, arrival is no stop: the goal moved off the path's end
-    p, t = approaching(obj(7, "couch", 0.0, -2.0))
-    goal = p.tick(view(t, (0.0, 0.0, 0.0), objects=[obj(7, "couch", 0.0, -2.0)])).goal
-    assert p.tick(view(t + 0.1, objects=[obj(7, "couch", 0.0, -2.0)], nav=nav(goal.id, "arrived"))).goal.kind == "point"
+    # 1.0 m away the whole time, round a corner: the path left shrinks by 0.15 m a second
+    for k in range(8):
+        status = m.NavStatusMeta(index=0, goal_id=goal.id, state="following", remaining_m=2.5 - 0.15 * k)
+        d = p.tick(view(t + 1 + k, (0.0, -1.0, 0.0), objects=[obj(7, "couch", 0.0, -2.0)], nav=status))
+        assert d.goal.kind == "point", d.records
+    # the goal point moves 0.3 m (a new goal): its 5 s start afresh, though no nearer than before
+    d = p.tick(view(t + 8.5, (0.0, -1.0, 0.0), objects=[obj(7, "couch", 0.3, -2.0)]))
+    assert d.goal.kind == "point" and d.goal.id != goal.id
+    assert p.tick(view(t + 13.4, (0.0, -1.0, 0.0), objects=[obj(7, "couch", 0.3, -2.0)])).goal.kind == "point"
+    d = p.tick(view(t + 13.6, (0.0, -1.0, 0.0), objects=[obj(7, "couch", 0.3, -2.0)]))
+    assert d.goal.kind == "stop" and d.records[-1]["reason"] == "stalled 1.04 m from the couch"
 
 
 def test_a_provisional_target_relabelled_by_the_graph_is_dropped_and_verified_afresh_if_it_turns_back() -> None:
