@@ -3,7 +3,9 @@
 Page 0 is the header: magic, kind, the creator's and the writer's identities (pid + start time),
 the layout as JSON, the published sequence number, a bitmask of readers waiting for a wake-up, and
 the creator's PID namespace (a sweep judges the creator by its pid only inside that namespace: a
-container sharing /dev/shm with its own pids must not take a live creator for a dead one).
+container sharing /dev/shm with its own pids must not take a live creator for a dead one). The
+creator also holds a shared `flock` on the segment's file while it has the segment open: the
+kernel drops it when the creator dies, in any namespace, so a sweep elsewhere can tell.
 Then a table of reader entries (identity, cursor, drop count), one POSIX semaphore each for
 wake-ups. Cells follow from 4096.
 """
@@ -11,8 +13,10 @@ wake-ups. Cells follow from 4096.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import mmap
+import os
 import time
 from typing import Any
 
@@ -56,6 +60,7 @@ class Segment:
         self.creator = load_acquire(mm, OFF_CREATOR)
         self._sems: dict[str, posix_ipc.Semaphore] = {}
         self._rsems: list[posix_ipc.Semaphore | None] = [None] * self.max_readers
+        self._lock_fd: int | None = None  # the creator's flocked fd (create only)
         self.closed = False
 
     # ---- creation and attachment -------------------------------------------------------------
@@ -83,6 +88,11 @@ class Segment:
             raise SpecError(f"channel {channel!r}: segment {name} already exists") from exc
         try:
             mm = mmap.mmap(shm.fd, shm.size)
+            lock_fd = os.dup(shm.fd)  # our own fd for the flock, held until close(): see the docstring
+            fcntl.flock(lock_fd, fcntl.LOCK_SH)
+        except BaseException:
+            posix_ipc.unlink_shared_memory(name)
+            raise
         finally:
             shm.close_fd()
         me = self_word()
@@ -100,12 +110,15 @@ class Segment:
                 posix_ipc.unlink_semaphore(s)
             posix_ipc.unlink_shared_memory(name)
             mm.close()
+            os.close(lock_fd)
             raise
         store_release(mm, OFF_KIND, KINDS[kind])
         store_release(mm, OFF_LAYOUT_LEN, len(blob))
         mm[OFF_LAYOUT : OFF_LAYOUT + len(blob)] = blob
         store_release(mm, OFF_MAGIC, MAGIC)  # last: the segment is complete from here on
-        return cls(name, channel, mm, doc, owner=True)
+        seg = cls(name, channel, mm, doc, owner=True)
+        seg._lock_fd = lock_fd
+        return seg
 
     @classmethod
     def attach(cls, run: str, channel: str, kind: str | None = None,
@@ -261,6 +274,9 @@ class Segment:
             sem.close()
         self._sems.clear()
         self._rsems = [None] * self.max_readers
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)  # drops the flock
+            self._lock_fd = None
         with contextlib.suppress(BufferError):  # a live borrowed view keeps the map until GC
             self.mm.close()
 

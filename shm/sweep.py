@@ -4,21 +4,24 @@ A segment records its creator (pid and start time) in its header; a semaphore ca
 creator's pid at the end of its name. Neither survives a SIGKILL on its own: this is the cleanup
 that a start of the supervisor (or a test) runs, never relying on anyone having exited cleanly.
 
-Pids are judged only inside the PID namespace that issued them: a segment whose header names
-another namespace (a container, or `unshare --pid`, sharing this /dev/shm) is left alone, and so
-are its semaphores. Found when a Ray bench in its own PID namespace unlinked a live run's segments.
+Pids are judged only inside the PID namespace that issued them. A segment whose header names
+another namespace (a container, or `unshare --pid`, sharing this /dev/shm) is judged by the flock
+its creator holds on the file while it lives (the kernel drops it at death, in any namespace), and
+its semaphores go with it. Found when a Ray bench in its own PID namespace unlinked a live run's
+segments.
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import struct
 import time
 
 import posix_ipc
 
-from shm.liveness import identity_alive, is_alive, pid_namespace
+from shm.liveness import identity_alive, pid_namespace
 from shm.names import PREFIX
 from shm.segment import MAGIC, OFF_CREATOR, OFF_MAGIC, OFF_PIDNS
 
@@ -44,8 +47,8 @@ def _segment_is_stale(path: str) -> bool:
         return False
     if len(head) >= OFF_PIDNS + 8:
         ns = struct.unpack_from("<Q", head, OFF_PIDNS)[0]
-        if ns and ns != pid_namespace():  # another namespace's pids: not ours to judge (0: unknown)
-            return False
+        if ns and ns != pid_namespace():  # another namespace's pids mean nothing here: its flock
+            return not _flock_held(path)  # (taken before the namespace is written: no grace needed)
     if len(head) < OFF_CREATOR + 8 or struct.unpack_from("<Q", head, OFF_MAGIC)[0] != MAGIC:
         creator = struct.unpack_from("<Q", head, OFF_CREATOR)[0] if len(head) >= OFF_CREATOR + 8 else 0
         if creator and identity_alive(creator):
@@ -54,26 +57,44 @@ def _segment_is_stale(path: str) -> bool:
     return not identity_alive(struct.unpack_from("<Q", head, OFF_CREATOR)[0])
 
 
-def _semaphore_is_stale(entry: str) -> bool:
-    """`sem.<segment>.<tag>.<pid>`: stale when its creator is dead, unless its segment is still
-    there and not stale (its creator lives in another PID namespace, where this pid means nothing)."""
+def _flock_held(path: str) -> bool:
+    """Does a live process hold a flock on the file (the creator's shared one)?"""
+    try:
+        with open(path, "rb") as f:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return True
+            fcntl.flock(f, fcntl.LOCK_UN)
+            return False
+    except (FileNotFoundError, PermissionError):
+        return True  # gone, or not ours: nothing to remove
+
+
+def _semaphore_is_stale(entry: str, removed: list[str]) -> bool:
+    """`sem.<segment>.<tag>.<pid>` goes with its segment: stale if this sweep removed the segment or
+    there is none, kept while the segment is there (its creator may live in another PID namespace,
+    where the pid means nothing here)."""
     parts = entry.split(".")
     if not parts[-1].isdigit():
         return True  # not a name this transport makes: no creator to wait for
-    if is_alive(int(parts[-1]), 0):
-        return False
-    segment = os.path.join(SHM_DIR, ".".join(parts[1:-2]))
-    return not os.path.exists(segment) or _segment_is_stale(segment)
+    segment = ".".join(parts[1:-2])
+    if segment in removed:
+        return True
+    # a creator makes its segment before its semaphores and unlinks them before it, so a semaphore
+    # with no segment is an orphan whatever its pid says (in another namespace, pid 1 looks alive)
+    return not os.path.exists(os.path.join(SHM_DIR, segment))
 
 
 def sweep_stale(prefix: str = PREFIX) -> list[str]:
     """Unlink every stale object under `prefix`; returns the /dev/shm names removed. Objects this
     user may not remove (another user's) are left alone."""
     removed = []
+    # segments first (`rtnav.` sorts before `sem.rtnav.`): a semaphore goes with its segment
     for entry in list_objects(prefix):
         with contextlib.suppress(posix_ipc.ExistentialError, posix_ipc.PermissionsError, PermissionError):
             if entry.startswith("sem."):
-                if _semaphore_is_stale(entry):
+                if _semaphore_is_stale(entry, removed):
                     posix_ipc.unlink_semaphore("/" + entry[4:])
                     removed.append(entry)
             elif _segment_is_stale(os.path.join(SHM_DIR, entry)):
