@@ -96,7 +96,7 @@ class Segment:
         finally:
             shm.close_fd()
         me = self_word()
-        store_release(mm, OFF_PIDNS, pid_namespace())  # before the creator: a sweep reads them in that order
+        store_release(mm, OFF_PIDNS, pid_namespace())  # after the flock: a sweep that reads a namespace finds it held
         store_release(mm, OFF_CREATOR, me)
         sem_names = [semaphore_name(name, f"r{i}", identity_pid(me)) for i in range(max_readers)]
         sem_names.append(semaphore_name(name, "w", identity_pid(me)))
