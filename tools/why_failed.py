@@ -164,10 +164,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     for run, rows, failures, relabelled in results:
-        kinds = Counter(f.kind for f in failures)
-        print(f"{run}: {len(rows) - len(failures)} of {len(rows)} succeeded; failed: "
-              + (", ".join(f"{k} x{v}" for k, v in kinds.most_common()) or "none")
-              + f"; stops at a relabelled object: {relabelled}")
+        print(f"{run}: {_tally(len(rows), failures, relabelled)}")
         for f in failures:
             print(f"  {f.episode:>6} {f.category:<8} {f.kind:<12} {f.why}")
     groups: dict[Path, list] = {}  # an eval's runs of one agent and mode share a folder: a total each
@@ -176,12 +173,17 @@ def main(argv: list[str] | None = None) -> int:
     for parent, group in groups.items():
         if len(group) < 2:
             continue
-        n = sum(len(rows) for _, rows, _, _ in group)
-        kinds = Counter(f.kind for _, _, failures, _ in group for f in failures)
-        print(f"{parent}: all {len(group)} runs: {n - sum(kinds.values())} of {n} succeeded; failed: "
-              + (", ".join(f"{k} x{v}" for k, v in kinds.most_common()) or "none")
-              + f"; stops at a relabelled object: {sum(r for *_, r in group)}")
+        tally = _tally(sum(len(rows) for _, rows, _, _ in group), [f for _, _, fs, _ in group for f in fs],
+                       sum(r for *_, r in group))
+        print(f"{parent}: all {len(group)} runs: {tally}")
     return 0
+
+
+def _tally(n: int, failures: list[Failure], relabelled: int) -> str:
+    kinds = Counter(f.kind for f in failures)
+    return (f"{n - len(failures)} of {n} succeeded; failed: "
+            + (", ".join(f"{k} x{v}" for k, v in kinds.most_common()) or "none")
+            + f"; stops at a relabelled object: {relabelled}")
 
 
 if __name__ == "__main__":
