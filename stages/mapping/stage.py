@@ -56,6 +56,10 @@ class MapperParams(StageParams):
     # L: heading sectors whose newest frame the objects message carries, scaled to LH x LW (`looks`); 0: none
     looks: int = Field(default=0, ge=0, le=36)
     look_size: tuple[int, int] = (120, 160)  # LH, LW
+    # the object graph's distinct view (3 confirm an object): a new frame this far or this turned
+    # from every counted one (the paper's reference: 0.1 m or 0.05 rad, about 2.9 deg)
+    view_min_translation_m: float = Field(default=0.25, ge=0)
+    view_min_rotation_deg: float = Field(default=15.0, ge=0, le=180)
 
 
 class MapperStage(Stage):
@@ -105,7 +109,9 @@ class MapperStage(Stage):
         self._dump()
         self.episode, self.episode_id = index, episode
         self.map = ObstacleMap(dataclasses.replace(self.cfg, origin_xz=(float(pose[0]), float(pose[1]))))
-        self.graph = ObjectGraph(GraphConfig(max_depth=cam.max_depth, camera_height=cam.height))
+        self.graph = ObjectGraph(GraphConfig(max_depth=cam.max_depth, camera_height=cam.height,
+                                             view_min_translation=self.p.view_min_translation_m,
+                                             view_min_rotation_deg=self.p.view_min_rotation_deg))
         self.last_detections = -1
         self.detection_messages = 0
         self.target_labels: list[str] = []

@@ -42,8 +42,9 @@ def detections(pose: tuple[float, float, float, float], frame: int, read_only: b
     return received(arrays, meta, seq=frame)
 
 
-def mapper() -> MapperStage:
-    return MapperStage.for_test(MapperParams(), {"H": H, "W": W, "K": K, "S": S, "F": F}, meta_max=OBJECTS_META_MAX)
+def mapper(params: MapperParams | None = None) -> MapperStage:
+    return MapperStage.for_test(params or MapperParams(), {"H": H, "W": W, "K": K, "S": S, "F": F},
+                                meta_max=OBJECTS_META_MAX)
 
 
 def test_maps_frontiers_and_a_confirmed_object_after_three_views() -> None:
@@ -58,6 +59,16 @@ def test_maps_frontiers_and_a_confirmed_object_after_three_views() -> None:
     (obj,) = out["objects"].meta.objects
     assert obj.label == "tv" and obj.n_views == 3 and obj.confirmed
     assert obj.centroid[2] < -2.5  # 3 m ahead of a camera facing -z
+
+
+@pytest.mark.parametrize(("translation_m", "views"), [(0.25, 1), (0.1, 3)])
+def test_a_distinct_view_is_as_far_as_the_params_say(translation_m: float, views: int) -> None:
+    s = mapper(MapperParams(view_min_translation_m=translation_m))
+    for i in range(3):  # 0.12 m steps: distinct at the paper's 0.1 m, not at 0.25 m
+        pose = (0.12 * i, 0.0, 0.0, 0.0)
+        out = s.step({"obs": obs(pose, i + 1), "detections": detections(pose, i + 1)})
+    (obj,) = out["objects"].meta.objects
+    assert obj.n_views == views and obj.confirmed == (views == 3)
 
 
 def test_the_same_detection_message_is_folded_once_and_a_new_episode_starts_empty() -> None:
