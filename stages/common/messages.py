@@ -120,6 +120,9 @@ class MapObject(Meta):
     blacklisted: bool
     provisional: bool
     goal: tuple[float, float] | None  # world (x, z) to approach
+    # world (x, z) of the object itself: the mean of the points its goal is chosen from (what its
+    # boxes show; the goal is their edge nearest the robot); None with the goal
+    core: tuple[float, float] | None = None
     other_labels: list[str] = []  # the other labels detections voted for it, most votes first (competing labels)
     best_view: BestView | None = None
 

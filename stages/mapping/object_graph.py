@@ -27,7 +27,9 @@ Rules, with their parameters in `GraphConfig`:
   another label merged in (a plant whose box masks bled onto the bed beside it) adds its votes and
   points, but not its place: the bed's goal is on the bed. DBSCAN runs on the voxel points weighted
   by their point counts (min_samples counts weights), which is close to clustering the raw points
-  and far cheaper. If DBSCAN finds only noise, all the label's points are used.
+  and far cheaper. If DBSCAN finds only noise, all the label's points are used. The object's core is
+  the mean of that cluster's voxel points: where the object itself is (the goal is its edge nearest
+  the robot, which at a TV on a cabinet is the cabinet's front).
 """
 
 from __future__ import annotations
@@ -296,16 +298,27 @@ class ObjectGraph:
         p = cluster[int(np.argmin(d2))]
         return float(p[0]), float(p[2])
 
+    def core_point(self, obj_id: int) -> tuple[float, float] | None:
+        """World (x, z) of the object itself: the mean of the voxel points its goal is chosen from;
+        None if unknown or blacklisted."""
+        obj = self._objects.get(obj_id)
+        if obj is None or obj.blacklisted:
+            return None
+        c = self._goal_cluster(obj).mean(axis=0)
+        return float(c[0]), float(c[2])
+
     def to_message(self, agent_xz: Sequence[float] | None = None) -> list[dict[str, Any]]:
-        """Plain (msgpack-able) summary of every object; goals only when the agent's (x, z) is given."""
+        """Plain (msgpack-able) summary of every object; goals (and cores) only when the agent's (x, z) is given."""
         out = []
         for o in self.objects():
             goal = self.goal_point(o.id, agent_xz) if agent_xz is not None else None
+            core = self.core_point(o.id) if goal is not None else None
             out.append({
                 "id": o.id, "label": o.label, "score": round(o.score, 4),
                 "centroid": [round(float(v), 3) for v in o.centroid], "n_views": o.n_views,
                 "confirmed": o.confirmed, "blacklisted": o.blacklisted, "provisional": o.provisional,
                 "goal": None if goal is None else [round(goal[0], 3), round(goal[1], 3)],
+                "core": None if core is None else [round(core[0], 3), round(core[1], 3)],
                 "other_labels": o.other_labels,
                 "best_view": None if o.best is None else {"frame_id": o.best.frame_id, "score": round(o.best.score, 4),
                                                           "box": [round(v, 1) for v in o.best.box]},

@@ -92,8 +92,9 @@ def oracle_scores(cands: Sequence[Candidate]) -> list[Score]:
     be = OracleConfig().build()
     out: list[Score] = []
     for i, c in enumerate(cands):
+        # the object itself, as the planner names it (its core; the set keeps the centroid), not its goal
         meta = VlmRequestMeta(id=i, kind="verify", index=0, target=c.category, candidates=[c.label],
-                              points=[c.goal], deadline_ns=0)
+                              points=[(c.centroid[0], c.centroid[2])], deadline_ns=0)
         truth = TruthMeta(index=0, episode="", category=c.category, objects=c.goal_objects, radius_m=c.goal_radius_m)
         out.append(be.answer(Job(meta, 0, truth=truth)).p_yes)
     return out

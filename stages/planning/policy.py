@@ -447,7 +447,9 @@ class RtnavPolicy:
             others = self._nearby_labels(view, (o.centroid[0], o.centroid[2]), exclude=o.id)
             desc, competing = verify_question(o.label, o.score, o.n_views, d, others, o.other_labels,
                                               set(view.target_labels))
-            self._ask(requests, "verify", [desc], [o.goal], view.now_s + cfg.verify_deadline_s,
+            # the point says which object is meant (the oracle stand-in judges it): the object itself,
+            # not its goal, which is the edge nearest the robot
+            self._ask(requests, "verify", [desc], [o.core or o.goal], view.now_s + cfg.verify_deadline_s,
                       object_id=o.id, distance_m=d, competing=competing)
             asked.add(o.id)
             self._record(records, view, "verify", f"recheck within {cfg.provisional_m:g} m" if recheck

@@ -3,8 +3,8 @@ privileged ground truth (`truth` channel) with a set accuracy and an emulated la
 looks at the request's words or its picture, only at the candidates' world points; use it to measure the agent's
 own logic (the ceiling), never as the agent's perception.
 
-- verify: yes when the candidate's point is within `truth.radius_m` of a goal object; the answer
-  is flipped with probability 1 - `verify_accuracy` (seeded per request).
+- verify: yes when the candidate's point (the planner sends the object's core, where its boxes'
+  points are) is within `truth.radius_m` of a goal object's centre; the answer is flipped with probability 1 - `verify_accuracy` (seeded per request).
 - choose: the candidate point nearest any goal object in a straight line (not geodesic: the
   stand-in has no map); with probability 1 - `choose_accuracy` a uniformly drawn other one.
   probs ∝ exp(-distance / `choose_scale_m`), with the chosen one's and the best one's swapped

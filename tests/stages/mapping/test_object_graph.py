@@ -161,6 +161,8 @@ def test_goal_is_on_the_points_of_the_objects_own_label() -> None:
     assert g.add_detection("plant", 0.6, plant, 2, POSE) == oid and g.get(oid).label == "bed"
     gx, _ = g.goal_point(oid, (0.0, 0.0))
     assert gx == pytest.approx(2.7, abs=0.06)  # the bed's near face, not the plant's 2.25
+    cx, cz = g.core_point(oid)
+    assert (cx, cz) == pytest.approx((3.0, 0.0), abs=0.06)  # the bed itself: its centre, not its edge
     # relabelled by the votes: the goal follows the new label's points
     g.add_detection("plant", 0.9, plant, 3, POSE)
     assert g.get(oid).label == "plant"
@@ -189,4 +191,5 @@ def test_message_is_plain_and_msgpack_able() -> None:
     assert m["n_views"] == 1 and m["confirmed"] is False and m["blacklisted"] is False
     assert m["centroid"] == pytest.approx(list(CHAIR), abs=0.03)
     assert m["goal"][0] == pytest.approx(2.8, abs=0.06)
-    assert g.to_message()[0]["goal"] is None
+    assert m["core"] == pytest.approx([CHAIR[0], CHAIR[2]], abs=0.03)
+    assert g.to_message()[0]["goal"] is None and g.to_message()[0]["core"] is None

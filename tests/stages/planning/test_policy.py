@@ -113,6 +113,17 @@ def test_verification_accepts_above_the_threshold_and_approach_stops_near() -> N
     assert d.goal.kind == "stop" and d.goal.reason == "found"
 
 
+def test_a_verification_names_the_object_by_its_core_not_its_goal() -> None:
+    """The goal is the object's edge nearest the robot (a TV's cabinet front, 0.7 m from the TV's
+    centre); the oracle stand-in judges the request's point, so it must be the object itself."""
+    p = RtnavPolicy(PolicyConfig())
+    t = spun(p)
+    tv = obj(7, "tv", 0.0, -3.0, goal=(0.0, -2.3), core=(0.0, -3.0))
+    d = p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[tv], labels=("tv",)))
+    (verify,) = [r for r in d.requests if r.kind == "verify"]
+    assert verify.points == [(0.0, -3.0)]
+
+
 def test_three_confident_rejections_blacklist_and_errors_never_count_as_yes() -> None:
     p = RtnavPolicy()
     t = spun(p)
