@@ -15,7 +15,9 @@ Rules, with their parameters in `GraphConfig`:
 - Labels: each detection votes its label with its score; an object's label is the argmax of the
   summed votes (ties: the higher best score); its score is the best score seen for that label.
 - Views: a firm detection counts as a new view when its frame id is new and its camera pose differs
-  from every counted view's by more than 0.25 m or 15 deg (yaw or pitch). Confirmed = 3 views.
+  from every counted view's by more than 0.1 m or 2.9 deg (yaw or pitch; the paper's reference code:
+  0.1 m or 0.05 rad). Confirmed = 3 views. (Until 22daac5: 0.25 m or 15 deg, which let a robot glance
+  at the target from a door, a few frames from one place, and move on with it unconfirmed.)
 - Best view: the detection with a box that saw the object best: a firm one beats a provisional one,
   then the higher score, then the later frame. Its frame id and box (what the VLM is shown) survive
   merges (the better of the two objects' best views is kept).
@@ -55,8 +57,8 @@ class GraphConfig:
     merge_distance: float = 0.5  # same label: centroids closer than this merge
     cross_label_overlap: float = 0.5  # other label: shared voxels / smaller set at least this
     min_views: int = 3
-    view_min_translation: float = 0.25
-    view_min_rotation_deg: float = 15.0
+    view_min_translation: float = 0.1  # the paper's reference: 0.1 m or 0.05 rad
+    view_min_rotation_deg: float = 2.9
     reject_confidence: float = 0.6
     max_rejections: int = 3
     min_distance: float = 1.0

@@ -37,8 +37,10 @@ ExecutorConfig = Choice(VelocityConfig, DiscreteConfig)
 class NavParams(StageParams):
     executor: ExecutorConfig = VelocityConfig()
     # a collision marks an obstacle this far beyond the robot's radius, straight ahead (the sim says
-    # only that the step was blocked, not where); the path stage blocks a disc of the radius round it
-    bump_margin_m: float = Field(default=0.1, ge=0)
+    # only that the step was blocked, not where); the path stage blocks a disc of the radius round it.
+    # 0.1 until this default changed: in a door 0.5 m wide for the robot's centre, a mark 0.28 m
+    # ahead blocked the door itself (30 `val` episodes: SR 0.70 against 0.77, docs/agent.md "Figures")
+    bump_margin_m: float = Field(default=0.0, ge=0)
 
 
 def executor_for(cfg: VelocityConfig | DiscreteConfig) -> Executor:

@@ -74,13 +74,14 @@ def test_confirmed_after_three_distinct_views() -> None:
     for _ in range(3):  # an old frame id, even from elsewhere: no new view
         g.add_detection("bed", 0.8, blob(CHAIR), 0, moved(2))
     assert obj.n_views == 1
-    g.add_detection("bed", 0.8, blob(CHAIR), 10, (0.1, 0.0, -math.pi / 2, 0.0))  # 0.1 m: same view
-    g.add_detection("bed", 0.8, blob(CHAIR), 11, (0.0, 0.0, -math.pi / 2 + math.radians(10), 0.0))  # 10 deg
+    # the paper's reference: distinct after more than 0.1 m or 0.05 rad (2.9 deg)
+    g.add_detection("bed", 0.8, blob(CHAIR), 10, (0.08, 0.0, -math.pi / 2, 0.0))  # 0.08 m: same view
+    g.add_detection("bed", 0.8, blob(CHAIR), 11, (0.0, 0.0, -math.pi / 2 + math.radians(2.5), 0.0))  # 2.5 deg
     assert obj.n_views == 1 and g.confirmed() == []
     g.add_detection("bed", 0.8, blob(CHAIR), 12, moved(1))
     g.add_detection("bed", 0.8, blob(CHAIR, seed=9), 12, moved(1))  # two masks of it in one frame
     assert obj.n_views == 2 and not obj.confirmed
-    g.add_detection("bed", 0.8, blob(CHAIR), 13, (0.0, 0.0, -math.pi / 2 + math.radians(20), 0.0))  # turned
+    g.add_detection("bed", 0.8, blob(CHAIR), 13, (0.0, 0.0, -math.pi / 2 + math.radians(3.5), 0.0))  # turned
     assert obj.n_views == 3 and obj.confirmed
     assert [o.id for o in g.confirmed()] == [oid]
     assert [o.id for o in g.confirmed("bed")] == [oid] and g.confirmed("chair") == []

@@ -45,7 +45,7 @@ def test_a_collision_is_reported_and_the_robot_turns_off_it() -> None:
     out = nav.step({"state": state(2, collided=True), "path": path([(0.3, 0.0), (0.3, -3.0)]), "goal": g})
     assert out["cmd"].arrays["cmd"][0] == 0.0  # turning towards the path, not pushing on
     meta = out["nav_status"].meta
-    assert meta.bump_count == 1 and np.allclose(meta.bumps[0], (0.0, -0.28))  # 0.28 m ahead: radius + 0.1
+    assert meta.bump_count == 1 and np.allclose(meta.bumps[0], (0.0, -0.18))  # at the robot's radius (0.18 m)
 
 
 def test_discrete_mode_sends_one_action_per_finished_one() -> None:
@@ -80,8 +80,8 @@ def test_discrete_mode_can_wait_for_a_path_planned_on_the_frame_and_every_bump()
 
 
 def test_the_bump_margin_is_a_param() -> None:
-    nav = NavStage.for_test({"bump_margin_m": 0.0}, dims={"P": 64})
+    nav = NavStage.for_test({"bump_margin_m": 0.1}, dims={"P": 64})
     g = goal("point", 1, 0.0, -3.0)
     nav.step({"state": state(1), "path": path(AHEAD), "goal": g})
     out = nav.step({"state": state(2, collided=True), "path": path(AHEAD), "goal": g})
-    assert np.allclose(out["nav_status"].meta.bumps[0], (0.0, -0.18))  # at the robot's radius
+    assert np.allclose(out["nav_status"].meta.bumps[0], (0.0, -0.28))  # 0.28 m ahead: radius + 0.1
