@@ -4,7 +4,8 @@ looks at the request's words or its picture, only at the candidates' world point
 own logic (the ceiling), never as the agent's perception.
 
 - verify: yes when the candidate's point (the planner sends the object's core, where its boxes'
-  points are) is within `truth.radius_m` of a goal object's centre; the answer is flipped with probability 1 - `verify_accuracy` (seeded per request).
+  points are) is within `truth.radius_m` of a goal object's centre; the answer is flipped with
+  probability 1 - `verify_accuracy` (seeded per request).
 - choose: the candidate point nearest any goal object in a straight line (not geodesic: the
   stand-in has no map); with probability 1 - `choose_accuracy` a uniformly drawn other one.
   probs ∝ exp(-distance / `choose_scale_m`), with the chosen one's and the best one's swapped
