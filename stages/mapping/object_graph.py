@@ -16,7 +16,7 @@ Rules, with their parameters in `GraphConfig`:
   summed votes (ties: the higher best score); its score is the best score seen for that label.
 - Views: a firm detection counts as a new view when its frame id is new and its camera pose differs
   from every counted view's by more than 0.1 m or 2.9 deg (yaw or pitch; the paper's reference code:
-  0.1 m or 0.05 rad). Confirmed = 3 views. (Until 22daac5: 0.25 m or 15 deg, which let a robot glance
+  0.1 m or 0.05 rad). Confirmed = 3 views. (Until fe9c45d: 0.25 m or 15 deg, which let a robot glance
   at the target from a door, a few frames from one place, and move on with it unconfirmed.)
 - Best view: the detection with a box that saw the object best: a firm one beats a provisional one,
   then the higher score, then the later frame. Its frame id and box (what the VLM is shown) survive

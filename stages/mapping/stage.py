@@ -58,7 +58,8 @@ class MapperParams(StageParams):
     look_size: tuple[int, int] = (120, 160)  # LH, LW
     # the object graph's distinct view (3 confirm an object): a new frame this far or this turned
     # from every counted one (the paper's reference: 0.1 m or 0.05 rad, about 2.9 deg); 0.25 m or
-    # 15 deg until 22daac5 (SR 0.77 against 0.83 on 30 `val` episodes, docs/agent.md "Figures")
+    # 15 deg until fe9c45d (SR 0.77 against 0.83 on 30 `val` episodes, bump marks at the radius in
+    # both; docs/agent.md "Figures")
     view_min_translation_m: float = Field(default=0.1, ge=0)
     view_min_rotation_deg: float = Field(default=2.9, ge=0, le=180)
 
