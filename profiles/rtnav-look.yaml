@@ -19,8 +19,10 @@ stages:
     threads: 1
     reads: [objects]
     writes: [look_scores]
-    # niced: the detector, the control loop and the sim first (docs/agent.md, "The look": the blind gap)
-    params: {look: {runner: reference}, nice: 10}
+    # niced: the detector, the control loop and the sim first; at most one look a second: with the looker
+    # at its busiest the detector's blind-gap p95 rose 1.01x (median of 3 pairs on the 2 vCPU EPYC at
+    # 5e01120; docs/agent.md, "The look": the blind gap)
+    params: {look: {runner: reference}, nice: 10, min_interval_s: 1.0}
     restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
   planner:
     reads: [state, frontiers, objects, nav_status, vlm_answers, look_scores]
