@@ -63,8 +63,9 @@ stages:
     # the paper's distinct view at fe9c45d, 228 candidates: 0.425, 0.91, 0.91; docs/results/
     # calibration-views). Gemma 3 270M reads the words only and does not separate them: at its old
     # 0.62 its precision is the base rate (0.79, 46 of 47 false ones accepted); at precision >= 0.9
-    # (p_yes 0.72) its recall is 0.10. Its threshold stays calibrated for `--set stages.planner.params.policy.verifier.name=vlm` (an image-capable
-    # `openai` backend: calibrate it again). The VLM still chooses the frontiers.
+    # (p_yes 0.72) its recall is 0.10. Its threshold stays calibrated for
+    # `--set stages.planner.params.policy.verifier.name=vlm` (an image-capable `openai` backend:
+    # calibrate it again). The VLM still chooses the frontiers.
     params:
       policy: {verifier: {name: detector, min_score: 0.424}, accept_p_yes: 0.72, reject_p_yes: 0.56}
       synonyms: false
