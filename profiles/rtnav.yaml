@@ -61,13 +61,23 @@ stages:
     # docs/agent.md, "Calibrating the verifiers"; docs/results/calibration): the detector's own best
     # score, at 0.424, accepts with precision 0.91 [0.86, 0.94] and recall 0.91 (the set rebuilt under
     # the paper's distinct view at fe9c45d, 228 candidates: 0.425, 0.91, 0.91; docs/results/
-    # calibration-views). Gemma 3 270M reads the words only and does not separate them: at its old
+    # calibration-views). Each category's own threshold (`--per-category`, precision >= 0.9 on its
+    # candidates; beds, 5 candidates, keep the global one) is the rule chosen, on `val` alone: judged
+    # on scenes held out of the choice (5 folds) it accepts with precision 0.94 [0.89, 0.97], recall
+    # 0.84, against the global rule's 0.90 [0.85, 0.94], 0.89 (10 false acceptances against 17; a
+    # wrong stop loses the episode, a missed true one can be seen again). Gemma 3 270M reads the words only and does not separate them: at its old
     # 0.62 its precision is the base rate (0.79, 46 of 47 false ones accepted); at precision >= 0.9
     # (p_yes 0.72) its recall is 0.10. Its threshold stays calibrated for
     # `--set stages.planner.params.policy.verifier.name=vlm` (an image-capable `openai` backend:
     # calibrate it again). The VLM still chooses the frontiers.
     params:
-      policy: {verifier: {name: detector, min_score: 0.424}, accept_p_yes: 0.72, reject_p_yes: 0.56}
+      policy:
+        verifier:
+          name: detector
+          min_score: 0.424
+          by_category: {chair: 0.538, couch: 0.363, plant: 0.356, toilet: 0.472, tv: 0.436}
+        accept_p_yes: 0.72
+        reject_p_yes: 0.56
       synonyms: false
     restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
     latency: {lognormal: {median_ms: 0.75, sigma: 0.26, floor_ms: 0.3}}

@@ -20,4 +20,11 @@ stages:
     trigger: objects
     reads: [state, frontiers, objects, nav_status]
     writes: [goal]
-    params: {blocking: false, policy: {verifier: {name: detector, min_score: 0.424}, ask_choose: false}}
+    params:  # the detector's thresholds as RTNav's (rtnav.yaml): the same modules, the same rule
+      blocking: false
+      policy:
+        verifier:
+          name: detector
+          min_score: 0.424
+          by_category: {chair: 0.538, couch: 0.363, plant: 0.356, toilet: 0.472, tv: 0.436}
+        ask_choose: false

@@ -20,7 +20,8 @@ of the targets accepted, each with its Wilson 95% interval. The chosen threshold
 highest recall among those whose precision reaches `--precision` (0.9: the issue's target), ties to
 the higher threshold; `both` searches the pairs. `--per-category`: each category's own threshold,
 chosen the same way on its candidates alone where it has enough of them (`by_category` of the
-`detector` verifier in a graph).
+`detector` verifier in a graph), and the two rules compared on held-out scenes (5 folds), the way to
+choose between them on `val` alone.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ from stages.planning.questions import verify_question
 VERIFIERS = ("vlm", "detector", "look", "both", "oracle")
 SET_DIR = Path("data/calibration/val")
 MIN_PER_CATEGORY = 20  # a category's own threshold needs this many candidates (fewer: the global one)
+HELD_OUT_FOLDS = 5  # the global and per-category rules compared on scenes held out of their choice
 Score = float | None  # None: no answer (never an acceptance)
 
 
@@ -164,6 +166,43 @@ def per_category(scores: Sequence[Score], cands: Sequence[Candidate], precision:
     out["thresholds"] = chosen_t
     out["pooled"] = row(tp, sum(accepted) - tp, sum(c.truth for c in cands))
     return out
+
+
+def held_out(scores: Sequence[Score], cands: Sequence[Candidate], precision: float, folds: int = 5,
+             min_candidates: int = MIN_PER_CATEGORY) -> dict[str, dict]:
+    """The global rule against the per-category rule, each judged on scenes it was not chosen on:
+    the set's scenes dealt into `folds` folds; each fold's candidates accepted by the thresholds both
+    rules choose on the other folds; the acceptances pooled over the folds. Both rules pay for their
+    choice the same way, so the per-category rule's many small choices cannot flatter it."""
+    scenes = sorted({c.scene for c in cands})
+    fold_of = {s: i % folds for i, s in enumerate(scenes)}
+    accepted: dict[str, list[bool]] = {"global": [False] * len(cands), "per_category": [False] * len(cands)}
+    for k in range(folds):
+        train = [i for i, c in enumerate(cands) if fold_of[c.scene] != k]
+        held = [i for i, c in enumerate(cands) if fold_of[c.scene] == k]
+        picked = choose(sweep([scores[i] for i in train], [cands[i].truth for i in train]), precision)
+        if picked is None:
+            continue  # nothing reaches the precision on these folds: this fold accepts nothing
+        by_cat = per_category([scores[i] for i in train], [cands[i] for i in train], precision,
+                              picked["threshold"], min_candidates)["thresholds"]
+        for i in held:
+            s = scores[i]
+            accepted["global"][i] = s is not None and s >= picked["threshold"]
+            accepted["per_category"][i] = s is not None and s >= by_cat.get(cands[i].category, picked["threshold"])
+    positives = sum(c.truth for c in cands)
+    out = {}
+    for rule, acc in accepted.items():
+        tp = sum(a and c.truth for a, c in zip(acc, cands, strict=True))
+        out[rule] = row(tp, sum(acc) - tp, positives)
+    return out
+
+
+def print_held_out(name: str, result: dict[str, dict], folds: int) -> None:
+    print(f"\n{name}, each rule on scenes it was not chosen on ({folds} folds of the set's scenes):")
+    for rule, r in result.items():
+        print(f"  {rule.replace('_', '-'):12s} precision {fmt_ci(r['precision'], r['precision_ci'])}, "
+              f"recall {fmt_ci(r['recall'], r['recall_ci'])} ({r['accepted_true']} true, "
+              f"{r['accepted_false']} false accepted)")
 
 
 def print_per_category(name: str, result: dict[str, Any], fallback: float | None) -> None:
@@ -303,6 +342,9 @@ def main(argv: list[str] | None = None) -> int:
             by_cat = per_category(scores[v], cands, a.precision, fallback)
             print_per_category(v, by_cat, fallback)
             summary["verifiers"][v]["per_category"] = by_cat
+            rules = held_out(scores[v], cands, a.precision, HELD_OUT_FOLDS)
+            print_held_out(v, rules, HELD_OUT_FOLDS)
+            summary["verifiers"][v]["held_out"] = {"folds": HELD_OUT_FOLDS, **rules}
     if a.out is not None:
         a.out.mkdir(parents=True, exist_ok=True)
         (a.out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")

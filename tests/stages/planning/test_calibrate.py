@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from stages.planning.calibrate import accepted_counts, choose, main, per_category, sweep, sweep_both
+from stages.planning.calibrate import accepted_counts, choose, held_out, main, per_category, sweep, sweep_both
 from stages.planning.calibration_set import Candidate
 
 TRUTH = [True, True, True, False, False]
@@ -71,3 +71,21 @@ def test_a_category_with_enough_candidates_gets_its_own_threshold_the_others_the
     assert result["categories"]["tv"]["chosen"] is None and result["categories"]["tv"]["candidates"] == 2
     pooled = result["pooled"]  # chairs at 0.7, tvs at the global 0.4: the false tv gets in
     assert (pooled["accepted_true"], pooled["accepted_false"]) == (4, 1)
+
+
+def test_the_two_rules_are_judged_on_scenes_held_out_of_their_choice() -> None:
+    def cand(scene: str, category: str, score: float, truth: bool) -> Candidate:
+        return Candidate(scene, category, category, score, 1, (0, 0, 0), (0, 0), 1.0, (0, 0, 1, 1), 0, truth=truth)
+    # in each of 5 scenes: true chairs at 0.8 and 0.7, a false one at 0.6; true tvs at 0.5 and 0.45.
+    # One threshold for both must keep the false chairs out (0.7: no tv); each its own takes the tvs too.
+    cands = [c for k in range(5) for c in (cand(f"s{k}", "chair", 0.8, True), cand(f"s{k}", "chair", 0.7, True),
+                                           cand(f"s{k}", "chair", 0.6, False), cand(f"s{k}", "tv", 0.5, True),
+                                           cand(f"s{k}", "tv", 0.45, True))]
+    rules = held_out([c.score for c in cands], cands, 0.9, folds=5, min_candidates=5)
+    assert (rules["global"]["accepted_true"], rules["global"]["accepted_false"]) == (10, 0)
+    assert (rules["per_category"]["accepted_true"], rules["per_category"]["accepted_false"]) == (20, 0)
+    # a false tv in one scene only: the fold that holds it chose its tvs' threshold (0.45) without it, so
+    # it gets in there (what an in-sample figure hides)
+    cands.append(cand("s0", "tv", 0.47, False))
+    rules = held_out([c.score for c in cands], cands, 0.9, folds=5, min_candidates=5)
+    assert rules["per_category"]["accepted_false"] == 1
