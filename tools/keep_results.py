@@ -71,7 +71,8 @@ def keep(name: str, command: list[str], root: Path = ROOT) -> Path:
         for f in RUN_FILES + LARGER:
             src = root / run_dir / f
             if src.is_file() and (f in RUN_FILES or src.stat().st_size <= MAX_LARGER):
-                shutil.copy2(src, out / f)
+                if src.resolve() != (out / f).resolve():  # a command that wrote straight into `out`
+                    shutil.copy2(src, out / f)
                 kept.append(f)
     provenance = {"command": shown, "commit": commit, "uncommitted_changes": dirty,
                   "machine": machine(), "date": datetime.now(UTC).isoformat(timespec="seconds"),

@@ -23,6 +23,14 @@ def test_a_run_folders_files_are_kept_with_their_provenance(tmp_path: Path) -> N
     assert prov["files"] == ["output.txt", "summary.json"] and "vCPU" in prov["machine"]
 
 
+def test_a_command_that_writes_into_the_kept_folder_itself_is_kept(tmp_path: Path) -> None:
+    script = ("import json, pathlib; d = pathlib.Path('docs/results/demo'); "
+              "(d / 'summary.json').write_text(json.dumps({'sr': 0.5}))")
+    out = keep("demo", ["python", "-c", script, "--out", "docs/results/demo"], root=tmp_path)
+    assert json.loads((out / "summary.json").read_text()) == {"sr": 0.5}
+    assert json.loads((out / "provenance.json").read_text())["files"] == ["output.txt", "summary.json"]
+
+
 def test_an_eval_folders_small_files_are_kept_in_its_layout(tmp_path: Path) -> None:
     src = tmp_path / "runs" / "eval"
     run = src / "rtnav" / "real" / "r0000"
