@@ -252,7 +252,7 @@ def print_verifier(name: str, rows: list[dict], chosen: dict | None, precision: 
               f"({chosen['accepted_true']} true, {chosen['accepted_false']} false accepted)")
 
 
-def score_all(verifiers: Sequence[str], cands: list[Candidate], frames: np.ndarray, cache: Path,
+def score_all(verifiers: Sequence[str], cands: list[Candidate], frames: np.ndarray | None, cache: Path,
               log: Callable[[str], None]) -> dict[str, list[Score]]:
     """Each verifier's scores, from the set's cache when the set has not changed since."""
     key = fingerprint(cache.parent)
@@ -274,6 +274,9 @@ def score_all(verifiers: Sequence[str], cands: list[Candidate], frames: np.ndarr
         elif v == "vlm":
             out[v] = vlm_scores(cands, log)
         elif v == "look":
+            if frames is None:
+                raise UserError(f"{cache.parent / 'frames.npz'}: absent, and the look's scores are not cached for "
+                                f"this set and code: --rebuild the set, or leave `look` and `both` out of --verifiers")
             out[v] = look_scores(cands, frames)
         elif v == "oracle":
             out[v] = oracle_scores(cands)
@@ -322,13 +325,13 @@ def main(argv: list[str] | None = None) -> int:
 
             build_set(read_episodes(a.episodes), load_catalogue(), a.set, progress=lambda s: print(f"set: {s}"))
         cands, frames, how = read_set(a.set)
+        truth = [c.truth for c in cands]
+        print(f"{len(cands)} candidates on {len(how['scenes'])} val scenes ({how['runner']}): {sum(truth)} targets, "
+              f"{len(cands) - sum(truth)} not")
+        scores = score_all(verifiers, cands, frames, a.set / "scores.json", print)
     except (UserError, OSError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    truth = [c.truth for c in cands]
-    print(f"{len(cands)} candidates on {len(how['scenes'])} val scenes ({how['runner']}): {sum(truth)} targets, "
-          f"{len(cands) - sum(truth)} not")
-    scores = score_all(verifiers, cands, frames, a.set / "scores.json", print)
     summary: dict = {"set": how, "candidates": len(cands), "targets": sum(truth), "precision_wanted": a.precision,
                      "machine": machine(), "verifiers": {}}
     for v in verifiers:

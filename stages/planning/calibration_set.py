@@ -189,8 +189,9 @@ def build_set(episodes: list[Episode], catalogue: list[Model], out_dir: Path, ru
     return cands
 
 
-def read_set(out_dir: Path) -> tuple[list[Candidate], np.ndarray, dict]:
-    """The set written by `build_set`: candidates, best-view frames, how it was made."""
+def read_set(out_dir: Path) -> tuple[list[Candidate], np.ndarray | None, dict]:
+    """The set written by `build_set`: candidates, best-view frames (None for a set kept without
+    them, as under docs/results: its cached scores need none), how it was made."""
     cands = []
     for ln in (out_dir / "candidates.jsonl").read_text().splitlines():
         d = json.loads(ln)
@@ -198,6 +199,8 @@ def read_set(out_dir: Path) -> tuple[list[Candidate], np.ndarray, dict]:
             d[k] = tuple(d[k])
         d["goal_objects"] = [tuple(g) for g in d["goal_objects"]]
         cands.append(Candidate(**d))
-    with np.load(out_dir / "frames.npz") as z:
-        frames = z["frames"]
+    frames = None
+    if (out_dir / "frames.npz").exists():
+        with np.load(out_dir / "frames.npz") as z:
+            frames = z["frames"]
     return cands, frames, json.loads((out_dir / "set.json").read_text())

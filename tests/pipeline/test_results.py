@@ -35,7 +35,8 @@ def test_profile_json_read_back_has_missed_ticks_pct(tmp_path: Path) -> None:
     stages = json.loads((p.run_dir / "profile.json").read_text())["stages"]
     camera, relay = stages["camera"], stages["relay"]
     total = camera["steps"] + camera["missed_ticks"]
-    assert camera["missed_ticks_pct"] == round(100 * camera["missed_ticks"] / total, 3)
+    # a machine too loaded to tick the camera once in 2 s has no share to give: None, as for a triggered stage
+    assert camera["missed_ticks_pct"] == (round(100 * camera["missed_ticks"] / total, 3) if total else None)
     assert relay["missed_ticks_pct"] is None  # a triggered stage has no ticks to miss
     summary = json.loads((p.run_dir / "summary.json").read_text())
     assert summary["columns"] == [] and "episodes" not in summary  # a graph without a scoring stage

@@ -3,6 +3,8 @@ look-then-VLM pairs, and that no answer is never an acceptance."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from stages.planning.calibrate import accepted_counts, choose, held_out, main, per_category, sweep, sweep_both
@@ -89,3 +91,19 @@ def test_the_two_rules_are_judged_on_scenes_held_out_of_their_choice() -> None:
     cands.append(cand("s0", "tv", 0.47, False))
     rules = held_out([c.score for c in cands], cands, 0.9, folds=5, min_candidates=5)
     assert rules["per_category"]["accepted_false"] == 1
+
+
+def test_a_set_kept_without_its_frames_is_read_from_its_cached_scores(tmp_path: Path,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    import dataclasses
+    import json
+
+    cands = [Candidate("s", "tv", "tv", s, 1, (0, 0, 0), (0, 0), 1.0, (0, 0, 1, 1), 0, truth=y)
+             for s, y in ((0.9, True), (0.8, True), (0.3, False))]
+    (tmp_path / "candidates.jsonl").write_text("".join(json.dumps(dataclasses.asdict(c)) + "\n" for c in cands))
+    (tmp_path / "set.json").write_text(json.dumps({"scenes": ["s"], "runner": "fast-320"}))
+    assert main(["--set", str(tmp_path), "--verifiers", "detector"]) == 0  # no frames.npz: none needed
+    assert "threshold 0.800: precision 1.00" in capsys.readouterr().out
+    assert main(["--set", str(tmp_path), "--verifiers", "look"]) == 2  # the look would need the pictures
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "frames.npz: absent" in err
