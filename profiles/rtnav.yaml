@@ -65,7 +65,8 @@ stages:
     # candidates; beds, 5 candidates, keep the global one) is the rule chosen, on `val` alone: judged
     # on scenes held out of the choice (5 folds) it accepts with precision 0.94 [0.89, 0.97], recall
     # 0.84, against the global rule's 0.90 [0.85, 0.94], 0.89 (10 false acceptances against 17; a
-    # wrong stop loses the episode, a missed true one can be seen again). Gemma 3 270M reads the words only and does not separate them: at its old
+    # wrong stop loses the episode, a missed true one can be seen again; docs/agent.md, "One threshold
+    # or one per category"). Gemma 3 270M reads the words only and does not separate them: at its old
     # 0.62 its precision is the base rate (0.79, 46 of 47 false ones accepted); at precision >= 0.9
     # (p_yes 0.72) its recall is 0.10. Its threshold stays calibrated for
     # `--set stages.planner.params.policy.verifier.name=vlm` (an image-capable `openai` backend:
