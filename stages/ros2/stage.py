@@ -36,6 +36,7 @@ from stages.common.robot import RobotLimits
 from stages.ros2 import convert as cv
 from stages.ros2.drops import Drops
 from stages.ros2.node import QosConfig, RosNode, qos
+from stages.ros2.ratecap import RateCap
 from stages.ros2.sync import FrameSync
 
 RESULTS_EVERY_S = 1.0
@@ -128,7 +129,7 @@ class RobotBridgeStage(Stage):
         self.step_id, self.last_cmd_step, self.cmd_seq = 0, -1, 0
         self.t0: float | None = None  # the first odometry stamp: states' sim_time counts from it
         self.state_odom: float | None = None  # the stamp of the odometry the last state carried
-        self.state_at = -math.inf
+        self.state_cap = RateCap(p.state_hz)  # a schedule: the step's 100 Hz grid keeps a 30 Hz odometry's rate
         self.cmd_at: float | None = None  # when the last non-zero Twist went out (None: the robot is stopped)
         self.map_at = -math.inf
         self.seen: dict[str, int] = {}
@@ -241,9 +242,10 @@ class RobotBridgeStage(Stage):
         if self.t0 is None:
             self.t0 = odom.stamp
         out: Outputs = {}
-        if odom.stamp != self.state_odom and now - self.state_at >= 1.0 / self.p.state_hz - 1e-3:
+        if odom.stamp != self.state_odom and self.state_cap.ready(now):
             self.step_id += 1
-            self.state_odom, self.state_at = odom.stamp, now
+            self.state_odom = odom.stamp
+            self.state_cap.take(now)
             out["state"] = Out({"pose": self._pose(odom)}, self._state_meta(odom.stamp), sim_time=odom.stamp,
                                frame_id=self.step_id)
             self.counts["states"] += 1

@@ -1,0 +1,37 @@
+"""The bridge's state cap keeps a source's full rate on the step's timer grid, and caps a faster one."""
+
+from __future__ import annotations
+
+from stages.ros2.ratecap import RateCap
+
+
+def states_in(seconds: float, source_hz: float, step_hz: float = 100.0, cap_hz: float = 30.0) -> int:
+    """States out of a step polled at step_hz that sends each new source sample when the cap allows."""
+    cap, sent, last_sample = RateCap(cap_hz), 0, -1
+    for k in range(int(seconds * step_hz)):
+        now = k / step_hz
+        sample = int(now * source_hz)  # the newest sample's index at this step
+        if sample != last_sample and cap.ready(now):
+            cap.take(now)
+            sent, last_sample = sent + 1, sample
+    return sent
+
+
+def test_a_30_hz_source_on_a_100_hz_step_keeps_its_rate() -> None:
+    assert states_in(10.0, 30.0) >= 295  # a gap rule passes every 40 ms here: 250
+
+
+def test_a_faster_source_is_capped_at_the_rate() -> None:
+    assert 295 <= states_in(10.0, 100.0) <= 302
+
+
+def test_after_a_pause_at_most_one_period_of_credit() -> None:
+    cap = RateCap(10.0)
+    for _ in range(2):  # a start is a pause: one event now, one more on its credit
+        assert cap.ready(0.0)
+        cap.take(0.0)
+    assert not cap.ready(0.05) and cap.ready(0.1)
+    cap.take(5.0)  # a pause of 5 s earns one period of credit, not 50
+    assert cap.ready(5.0)
+    cap.take(5.0)
+    assert not cap.ready(5.05) and cap.ready(5.1)
