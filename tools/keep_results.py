@@ -19,6 +19,7 @@ import argparse
 import json
 import os
 import platform
+import shlex
 import shutil
 import subprocess
 import sys
@@ -44,9 +45,11 @@ def machine() -> str:
 
 
 def run_dir_of(command: list[str]) -> Path | None:
-    """The run folder of a `pipeline run` command (its --out)."""
-    if "--out" in command:
-        return Path(command[command.index("--out") + 1])
+    """The run folder of a `pipeline run` command (its --out), also where the command is a shell
+    string (`unshare --net sh -c "... --out runs/x"`)."""
+    for words in (command, *(shlex.split(arg) for arg in command if " --out " in arg)):
+        if "--out" in words[:-1]:
+            return Path(words[words.index("--out") + 1])
     return None
 
 

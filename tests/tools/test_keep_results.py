@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from tools.keep_results import keep, keep_eval
+from tools.keep_results import keep, keep_eval, run_dir_of
 
 
 def test_a_run_folders_files_are_kept_with_their_provenance(tmp_path: Path) -> None:
@@ -29,6 +29,13 @@ def test_a_command_that_writes_into_the_kept_folder_itself_is_kept(tmp_path: Pat
     out = keep("demo", ["python", "-c", script, "--out", "docs/results/demo"], root=tmp_path)
     assert json.loads((out / "summary.json").read_text()) == {"sr": 0.5}
     assert json.loads((out / "provenance.json").read_text())["files"] == ["output.txt", "summary.json"]
+
+
+def test_the_run_folder_of_a_shell_string_is_found() -> None:
+    inner = "ip link set lo up && exec python -m pipeline run g.yaml --duration 700 --out runs/dds"
+    assert run_dir_of(["unshare", "--net", "sh", "-c", inner]) == Path("runs/dds")
+    assert run_dir_of(["python", "-m", "pipeline", "run", "g.yaml", "--out", "runs/x"]) == Path("runs/x")
+    assert run_dir_of(["python", "-m", "pipeline", "run", "g.yaml"]) is None
 
 
 def test_an_eval_folders_small_files_are_kept_in_its_layout(tmp_path: Path) -> None:
