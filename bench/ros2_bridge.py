@@ -171,6 +171,11 @@ def run(frames: int, hz: float, rate: float, executor: str) -> dict[str, Any]:
     probe = {f"{t:.6f}": ns for t, ns in json.loads((tmp / "run" / "probe.json").read_text())}
     bare_ms = [(bare_at[k] - sent[k]) / 1e6 for k in sent if k in bare_at]
     bridge_ms = [(probe[k] - sent[k]) / 1e6 for k in sent if k in probe]
+    # the bridge hands on the newest pair: one that a later pair overtook is superseded, never late;
+    # so its survivors are also compared with the bare subscriber's times on those very pairs
+    both = [k for k in sent if k in bare_at and k in probe]
+    bare_both_ms = [(bare_at[k] - sent[k]) / 1e6 for k in both]
+    bridge_both_ms = [(probe[k] - sent[k]) / 1e6 for k in both]
     summary = json.loads((tmp / "run" / "summary.json").read_text())
     prof = json.loads((tmp / "run" / "profile.json").read_text())
     robot = prof.get("stages", prof).get("robot", {})
@@ -180,6 +185,9 @@ def run(frames: int, hz: float, rate: float, executor: str) -> dict[str, Any]:
            "bare_p50_ms": _p(bare_ms, 50), "bare_p95_ms": _p(bare_ms, 95),
            "bridge_p50_ms": _p(bridge_ms, 50), "bridge_p95_ms": _p(bridge_ms, 95),
            "ratio_p50": _p(bridge_ms, 50) / _p(bare_ms, 50) if bare_ms else float("nan"),
+           "both_received": len(both), "bare_both_p50_ms": _p(bare_both_ms, 50),
+           "bridge_both_p50_ms": _p(bridge_both_ms, 50),
+           "ratio_p50_same_pairs": _p(bridge_both_ms, 50) / _p(bare_both_ms, 50) if both else float("nan"),
            "bridge_dropped": summary.get("ros2_dropped"), "bridge_superseded": summary.get("ros2_superseded"),
            "bridge_step_p50_ms": robot.get("step_p50_ms"), "run_dir": str(tmp / "run")}
     return out
@@ -218,7 +226,11 @@ def main() -> None:
           f"p95 {res['bare_p95_ms']:.2f} ms")
     print(f"  bridge to obs:         {res['bridge_received']} pairs, p50 {res['bridge_p50_ms']:.2f} ms, "
           f"p95 {res['bridge_p95_ms']:.2f} ms")
+    print(f"  the bridge superseded {res['bridge_superseded']} (a newer pair in before its step took it), "
+          f"dropped {res['bridge_dropped']}")
     print(f"  ratio of the p50s: {res['ratio_p50']:.2f} (target <= 1.5)")
+    print(f"  on the {res['both_received']} pairs both received: bare p50 {res['bare_both_p50_ms']:.2f} ms, "
+          f"bridge p50 {res['bridge_both_p50_ms']:.2f} ms, ratio {res['ratio_p50_same_pairs']:.2f}")
 
 
 if __name__ == "__main__":

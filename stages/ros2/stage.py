@@ -123,8 +123,9 @@ class RobotBridgeStage(Stage):
         self.odom_at = 0.0  # monotonic time of the newest odometry
         self.targets: list[str] = [p.target] if p.target else []  # arrived, not yet taken up
         self.received = {"rgb": 0, "depth": 0, "camera_info": 0, "odom": 0, "target": 0}
+        self.odom_unsent = 0  # odometries of a search replaced by a newer one before a state carried them
         self.counts = {"obs": 0, "states": 0, "twists": 0, "stops": 0, "watchdog_stops": 0, "maps": 0, "goals": 0,
-                       "paths": 0, "stale_cmds": 0}
+                       "paths": 0, "stale_cmds": 0, "cap_waits": 0}
         self.index, self.category, self.done = -1, "", False
         self.step_id, self.last_cmd_step, self.cmd_seq = 0, -1, 0
         self.t0: float | None = None  # the first odometry stamp: states' sim_time counts from it
@@ -204,6 +205,8 @@ class RobotBridgeStage(Stage):
             if bad is not None:
                 self.drops.note(self.p.topics.odom, bad)
                 return
+            if self.category and self.odom is not None and self.odom.stamp != self.state_odom:
+                self.odom_unsent += 1
             self.odom, self.odom_at = odom, time.monotonic()
 
     def _on_target(self, msg: String) -> None:
@@ -242,7 +245,9 @@ class RobotBridgeStage(Stage):
         if self.t0 is None:
             self.t0 = odom.stamp
         out: Outputs = {}
-        if odom.stamp != self.state_odom and self.state_cap.ready(now):
+        if odom.stamp != self.state_odom and not self.state_cap.ready(now):
+            self.counts["cap_waits"] += 1  # a new odometry held back by state_hz
+        elif odom.stamp != self.state_odom:
             self.step_id += 1
             self.state_odom = odom.stamp
             self.state_cap.take(now)
@@ -360,11 +365,12 @@ class RobotBridgeStage(Stage):
             dropped = dict(self.drops.counts)
             received = dict(self.received)
             superseded = self.sync.superseded
+            odom_unsent = self.odom_unsent
         fields = {f"ros2_{k}": v for k, v in self.counts.items()}
         fields |= {f"ros2_received_{k}": v for k, v in received.items()}
         fields |= {f"ros2_dropped_{k}": v for k, v in sorted(dropped.items())}
         fields |= {"ros2_dropped": sum(dropped.values()), "ros2_superseded": superseded,
-                   "ros2_searches": self.index + 1, "ros2_target": self.category}
+                   "ros2_odom_unsent": odom_unsent, "ros2_searches": self.index + 1, "ros2_target": self.category}
         warnings = []
         if received["rgb"] == 0 and received["depth"] == 0:
             warnings.append(f"no image arrived on {self.p.topics.rgb} or {self.p.topics.depth}")
