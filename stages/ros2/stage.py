@@ -88,6 +88,11 @@ class RobotBridgeParams(StageParams):
     target: str = ""  # the object to find; "" waits for one on topics.target
     stop_ends_run: bool = True  # a STOP ends the run; else the bridge waits for the next target
     state_hz: float = Field(default=30.0, gt=0)  # at most this many states a second (one per new odometry)
+    # a state at every slot of state_hz: where no new odometry came within half a period of its slot
+    # (odometry slower than state_hz, or two in one step, the older then lost), the newest pose again.
+    # Nav runs on each state, so its Twists keep state_hz whatever the odometry's timing, as the
+    # paper's robot drives its Twist loop at a fixed 30 Hz on the latest pose. False: one per odometry.
+    fixed_rate: bool = True
     cmd_timeout_s: float = Field(default=0.5, gt=0)  # no new command for this long: one zero Twist
     odom_timeout_s: float = Field(default=0.5, gt=0)  # odometry silent this long: no state goes out
     map_hz: float = Field(default=1.0, gt=0)  # the OccupancyGrid's rate at most
@@ -125,7 +130,7 @@ class RobotBridgeStage(Stage):
         self.received = {"rgb": 0, "depth": 0, "camera_info": 0, "odom": 0, "target": 0}
         self.odom_unsent = 0  # odometries of a search replaced by a newer one before a state carried them
         self.counts = {"obs": 0, "states": 0, "twists": 0, "stops": 0, "watchdog_stops": 0, "maps": 0, "goals": 0,
-                       "paths": 0, "stale_cmds": 0, "cap_waits": 0}
+                       "paths": 0, "stale_cmds": 0, "cap_waits": 0, "state_repeats": 0}
         self.index, self.category, self.done = -1, "", False
         self.step_id, self.last_cmd_step, self.cmd_seq = 0, -1, 0
         self.t0: float | None = None  # the first odometry stamp: states' sim_time counts from it
@@ -245,9 +250,12 @@ class RobotBridgeStage(Stage):
         if self.t0 is None:
             self.t0 = odom.stamp
         out: Outputs = {}
-        if odom.stamp != self.state_odom and not self.state_cap.ready(now):
+        fresh = odom.stamp != self.state_odom
+        if fresh and not self.state_cap.ready(now):
             self.counts["cap_waits"] += 1  # a new odometry held back by state_hz
-        elif odom.stamp != self.state_odom:
+        elif fresh or (self.p.fixed_rate and self.state_cap.overdue(now, 0.5 * self.state_cap.period)):
+            if not fresh:
+                self.counts["state_repeats"] += 1
             self.step_id += 1
             self.state_odom = odom.stamp
             self.state_cap.take(now)

@@ -5,13 +5,19 @@ from __future__ import annotations
 from stages.ros2.ratecap import RateCap
 
 
-def states_in(seconds: float, source_hz: float, step_hz: float = 100.0, cap_hz: float = 30.0) -> int:
-    """States out of a step polled at step_hz that sends each new source sample when the cap allows."""
+def states_in(seconds: float, source_hz: float, step_hz: float = 100.0, cap_hz: float = 30.0,
+              fixed_rate: bool = False, bunched_every: int = 0) -> int:
+    """States out of a step polled at step_hz that sends each new source sample when the cap allows
+    (as the robot bridge does), and with `fixed_rate` the newest sample again at a slot passed by half
+    a period. `bunched_every`: every k-th sample arrives late, together with the next one."""
     cap, sent, last_sample = RateCap(cap_hz), 0, -1
     for k in range(int(seconds * step_hz)):
         now = k / step_hz
         sample = int(now * source_hz)  # the newest sample's index at this step
-        if sample != last_sample and cap.ready(now):
+        if bunched_every and sample % bunched_every == 0:
+            sample -= 1  # this one is late: it comes in with the next, which supersedes it
+        fresh = sample != last_sample
+        if (fresh and cap.ready(now)) or (fixed_rate and not fresh and cap.overdue(now, 0.5 * cap.period)):
             cap.take(now)
             sent, last_sample = sent + 1, sample
     return sent
@@ -35,3 +41,22 @@ def test_after_a_pause_at_most_one_period_of_credit() -> None:
     assert cap.ready(5.0)
     cap.take(5.0)
     assert not cap.ready(5.05) and cap.ready(5.1)
+
+
+def test_bunched_samples_lose_states_one_per_sample_and_the_fixed_rate_keeps_the_rate() -> None:
+    assert states_in(10.0, 30.0, bunched_every=5) <= 241  # every 5th sample lost to its bunch
+    assert states_in(10.0, 30.0, bunched_every=5, fixed_rate=True) >= 295
+
+
+def test_the_fixed_rate_fills_a_slower_source_up_to_the_rate_and_never_past_it() -> None:
+    assert states_in(10.0, 15.0) <= 151
+    assert 295 <= states_in(10.0, 15.0, fixed_rate=True) <= 302
+    assert states_in(10.0, 100.0, fixed_rate=True) <= 302
+
+
+def test_overdue_only_after_a_first_event_and_by_the_slack() -> None:
+    cap = RateCap(10.0)
+    assert not cap.overdue(100.0, 0.05)  # nothing yet: no slot to be late for
+    cap.take(0.0)
+    cap.take(0.0)  # the start's credit: the next slot at 0.1
+    assert not cap.overdue(0.14, 0.05) and cap.overdue(0.16, 0.05)
