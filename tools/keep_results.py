@@ -21,6 +21,7 @@ import os
 import platform
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -65,9 +66,18 @@ def keep(name: str, command: list[str], root: Path = ROOT) -> Path:
     commit = _git(root, "rev-parse", "HEAD")  # what runs: taken before, as the tree may move on meanwhile
     dirty = bool(_git(root, "status", "--porcelain", "--untracked-files=no"))
     t0 = time.monotonic()
-    proc = subprocess.run(command, capture_output=True, text=True, cwd=root)
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=root)
+    interrupted = False
+    try:
+        stdout, stderr = proc.communicate()
+    except KeyboardInterrupt:
+        # Ctrl-C: the command stops in its own way (a run's supervisor frees its shared memory and
+        # leaves its folder complete); never killed half-way, as subprocess.run would after 0.25 s
+        interrupted = True
+        proc.send_signal(signal.SIGINT)  # if the signal was ours alone; a second one changes nothing
+        stdout, stderr = proc.communicate()
     seconds = time.monotonic() - t0
-    (out / "output.txt").write_text(proc.stdout + (f"\n[stderr]\n{proc.stderr[-4000:]}" if proc.returncode else ""))
+    (out / "output.txt").write_text(stdout + (f"\n[stderr]\n{stderr[-4000:]}" if proc.returncode else ""))
     run_dir = run_dir_of(command)
     kept = ["output.txt"]
     if run_dir is not None:
@@ -80,6 +90,8 @@ def keep(name: str, command: list[str], root: Path = ROOT) -> Path:
     provenance = {"command": shown, "commit": commit, "uncommitted_changes": dirty,
                   "machine": machine(), "date": datetime.now(UTC).isoformat(timespec="seconds"),
                   "wall_s": round(seconds, 1), "exit_code": proc.returncode, "files": kept}
+    if interrupted:
+        provenance["interrupted"] = True
     (out / "provenance.json").write_text(json.dumps(provenance, indent=2) + "\n")
     return out
 

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -36,6 +40,29 @@ def test_the_run_folder_of_a_shell_string_is_found() -> None:
     assert run_dir_of(["unshare", "--net", "sh", "-c", inner]) == Path("runs/dds")
     assert run_dir_of(["python", "-m", "pipeline", "run", "g.yaml", "--out", "runs/x"]) == Path("runs/x")
     assert run_dir_of(["python", "-m", "pipeline", "run", "g.yaml"]) is None
+
+
+def test_ctrl_c_lets_the_command_stop_in_its_own_way(tmp_path: Path) -> None:
+    """subprocess.run kills its child 0.25 s after a Ctrl-C: a run's supervisor would leave its
+    shared memory behind. keep waits for the command and keeps what it left."""
+    child = ("import signal, sys, time, pathlib\n"
+             "signal.signal(signal.SIGINT, lambda *a: (time.sleep(1.0), pathlib.Path('clean').write_text('y'),"
+             " print('stopped'), sys.exit(3)))\n"
+             "pathlib.Path('ready').write_text('y')\n"
+             "time.sleep(60)\n")
+    keeper = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+              "from pathlib import Path; from tools.keep_results import keep\n"
+              f"keep('demo', [sys.executable, '-c', {child!r}], root=Path({str(tmp_path)!r}))\n")
+    proc = subprocess.Popen([sys.executable, "-c", keeper], cwd=Path(__file__).resolve().parents[2])
+    deadline = time.monotonic() + 30
+    while not (tmp_path / "ready").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)  # to keep alone: it passes the signal on
+    assert proc.wait(timeout=30) == 0
+    assert (tmp_path / "clean").read_text() == "y"  # the command finished its own shutdown
+    prov = json.loads((tmp_path / "docs/results/demo/provenance.json").read_text())
+    assert prov["interrupted"] is True and prov["exit_code"] == 3
+    assert "stopped" in (tmp_path / "docs/results/demo/output.txt").read_text()
 
 
 def test_an_eval_folders_small_files_are_kept_in_its_layout(tmp_path: Path) -> None:
