@@ -42,10 +42,10 @@ def test_every_kind_of_bad_input_is_dropped_and_counted(run: dict) -> None:
     assert r["ros2_dropped_odom"] == 1  # a zero quaternion
     assert r["ros2_dropped"] == 9 and r["ros2_received_rgb"] == 16
     # every good odometry of a search went out as a state or is counted as replaced before one did;
-    # between the odometries (10 Hz here) the fixed rate sent the newest pose again (30 Hz)
+    # in the robot's pauses the fixed rate sent the newest pose again (until odom_timeout_s, 0.5 s)
     fresh = r["ros2_states"] - r["ros2_state_repeats"]
     assert fresh + r["ros2_odom_unsent"] == r["ros2_received_odom"] - r["ros2_dropped_odom"]
-    assert r["ros2_state_repeats"] >= fresh and r["ros2_cap_waits"] >= 0
+    assert r["ros2_state_repeats"] >= 10 and r["ros2_cap_waits"] >= 0
 
 
 def test_commands_go_out_as_twist_clamped_with_the_watchdog_and_stop(run: dict) -> None:

@@ -8,18 +8,21 @@ from stages.ros2.ratecap import RateCap
 def states_in(seconds: float, source_hz: float, step_hz: float = 100.0, cap_hz: float = 30.0,
               fixed_rate: bool = False, bunched_every: int = 0) -> int:
     """States out of a step polled at step_hz that sends each new source sample when the cap allows
-    (as the robot bridge does), and with `fixed_rate` the newest sample again at a slot passed by half
-    a period. `bunched_every`: every k-th sample arrives late, together with the next one."""
-    cap, sent, last_sample = RateCap(cap_hz), 0, -1
+    (as the robot bridge does), and with `fixed_rate` the newest sample again after 1.4 periods with
+    none. `bunched_every`: every k-th sample arrives late, together with the next one. `source_hz`
+    slightly under the cap drifts through every phase against the cap's schedule."""
+    cap, sent, last_sample, sent_at = RateCap(cap_hz), 0, -1, -1.0
     for k in range(int(seconds * step_hz)):
         now = k / step_hz
         sample = int(now * source_hz)  # the newest sample's index at this step
         if bunched_every and sample % bunched_every == 0:
             sample -= 1  # this one is late: it comes in with the next, which supersedes it
         fresh = sample != last_sample
-        if (fresh and cap.ready(now)) or (fixed_rate and not fresh and cap.overdue(now, 0.5 * cap.period)):
+        if fresh and cap.ready(now):
             cap.take(now)
-            sent, last_sample = sent + 1, sample
+        elif not (fixed_rate and not fresh and now - sent_at >= 1.4 * cap.period):
+            continue
+        sent, last_sample, sent_at = sent + 1, sample, now
     return sent
 
 
@@ -54,9 +57,7 @@ def test_the_fixed_rate_fills_a_slower_source_up_to_the_rate_and_never_past_it()
     assert states_in(10.0, 100.0, fixed_rate=True) <= 302
 
 
-def test_overdue_only_after_a_first_event_and_by_the_slack() -> None:
-    cap = RateCap(10.0)
-    assert not cap.overdue(100.0, 0.05)  # nothing yet: no slot to be late for
-    cap.take(0.0)
-    cap.take(0.0)  # the start's credit: the next slot at 0.1
-    assert not cap.overdue(0.14, 0.05) and cap.overdue(0.16, 0.05)
+def test_a_source_a_little_slower_than_the_cap_keeps_every_sample_with_the_fixed_rate() -> None:
+    # 29.98 Hz against 30: the sample's phase drifts across the cap's slots; no repeat may take a
+    # slot that a new sample then waits for (and loses to the next)
+    assert states_in(60.0, 29.98, fixed_rate=True) == states_in(60.0, 29.98) == int(60 * 29.98) + 1
