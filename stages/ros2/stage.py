@@ -88,10 +88,10 @@ class RobotBridgeParams(StageParams):
     target: str = ""  # the object to find; "" waits for one on topics.target
     stop_ends_run: bool = True  # a STOP ends the run; else the bridge waits for the next target
     state_hz: float = Field(default=30.0, gt=0)  # at most this many states a second (one per new odometry)
-    # no state for 1.4 periods of state_hz (odometry slower than state_hz, or two in one step, the
-    # older then lost): the newest pose again, so nav (run on each state) keeps state_hz whatever the
-    # odometry's timing, as the paper's robot drives its Twist loop at a fixed 30 Hz on the latest
-    # pose. A repeat never holds back a new odometry (the cap counts new ones only). False: one per odometry.
+    # states on a fixed schedule of state_hz: a new odometry as soon as its slot has come, and where a
+    # slot passes by half a period with none (odometry slower than state_hz, or late), the newest pose
+    # again; so nav (run on each state) keeps state_hz whatever the odometry's timing, as the paper's
+    # robot runs its Twist loop at a fixed 30 Hz on the latest pose. False: one state per odometry.
     fixed_rate: bool = True
     cmd_timeout_s: float = Field(default=0.5, gt=0)  # no new command for this long: one zero Twist
     odom_timeout_s: float = Field(default=0.5, gt=0)  # odometry silent this long: no state goes out
@@ -136,7 +136,6 @@ class RobotBridgeStage(Stage):
         self.t0: float | None = None  # the first odometry stamp: states' sim_time counts from it
         self.state_odom: float | None = None  # the stamp of the odometry the last state carried
         self.state_cap = RateCap(p.state_hz)  # a schedule: the step's 100 Hz grid keeps a 30 Hz odometry's rate
-        self.state_at = -math.inf  # when the last state went out (a new pose or a repeat)
         self.cmd_at: float | None = None  # when the last non-zero Twist went out (None: the robot is stopped)
         self.map_at = -math.inf
         self.seen: dict[str, int] = {}
@@ -252,16 +251,14 @@ class RobotBridgeStage(Stage):
             self.t0 = odom.stamp
         out: Outputs = {}
         fresh = odom.stamp != self.state_odom
-        repeat = not fresh and self.p.fixed_rate and now - self.state_at >= 1.4 * self.state_cap.period
+        repeat = not fresh and self.p.fixed_rate and self.state_cap.overdue(now, 0.5 * self.state_cap.period)
         if fresh and not self.state_cap.ready(now):
-            self.counts["cap_waits"] += 1  # a new odometry held back by state_hz
+            self.counts["cap_waits"] += 1  # a new odometry waits for its slot
         elif fresh or repeat:
-            if fresh:
-                self.state_cap.take(now)
-            else:
-                self.counts["state_repeats"] += 1
+            self.counts["state_repeats"] += repeat
             self.step_id += 1
-            self.state_odom, self.state_at = odom.stamp, now
+            self.state_odom = odom.stamp
+            self.state_cap.take(now)
             out["state"] = Out({"pose": self._pose(odom)}, self._state_meta(odom.stamp), sim_time=odom.stamp,
                                frame_id=self.step_id)
             self.counts["states"] += 1
