@@ -87,7 +87,7 @@ class RobotBridgeParams(StageParams):
     limits: Limits = Limits()
     target: str = ""  # the object to find; "" waits for one on topics.target
     stop_ends_run: bool = True  # a STOP ends the run; else the bridge waits for the next target
-    state_hz: float = Field(default=30.0, gt=0)  # at most this many states a second (one per new odometry)
+    state_hz: float = Field(default=30.0, gt=0)  # states a second (with fixed_rate exactly; else at most)
     # states on a fixed schedule of state_hz: a new odometry as soon as its slot has come, and where a
     # slot passes by half a period with none (odometry slower than state_hz, or late), the newest pose
     # again; so nav (run on each state) keeps state_hz whatever the odometry's timing, as the paper's
