@@ -9,6 +9,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from pipeline.machine import cpu_extension, cpu_model
 from pipeline.textable import table
 
 __all__ = ["machine", "percentiles", "table", "wilson"]
@@ -33,11 +34,5 @@ def wilson(hits: int, n: int, z: float = 1.959964) -> tuple[float, float]:
 
 
 def machine() -> dict[str, object]:
-    cpu = "unknown"
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), cpu)
-    except OSError:
-        pass
-    return {"cpus": os.cpu_count(), "cpu": cpu, "python": platform.python_version(),
-            "kernel": platform.release()}
+    return {"cpus": os.cpu_count(), "cpu": cpu_model(), "cpu_extension": cpu_extension(),
+            "python": platform.python_version(), "kernel": platform.release()}

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shlex
 import shutil
 import signal
@@ -27,6 +26,8 @@ import sys
 import time
 from datetime import UTC, datetime
 from pathlib import Path
+
+from pipeline.machine import cpu_line
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN_FILES = ("summary.json", "episodes.jsonl", "profile.json", "graph.yaml", "lockstep.json")
@@ -39,10 +40,8 @@ def _git(root: Path, *args: str) -> str:
 
 
 def machine() -> str:
-    model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                  if line.startswith("model name")), platform.processor() or "unknown CPU")
     mem_gib = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
-    return f"{os.cpu_count()} vCPU {model}, {mem_gib:.0f} GiB"
+    return f"{os.cpu_count()} vCPU {cpu_line()}, {mem_gib:.0f} GiB"
 
 
 def run_dir_of(command: list[str]) -> Path | None:

@@ -6,17 +6,8 @@ from __future__ import annotations
 import os
 import platform
 import subprocess
-from pathlib import Path
 
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+from pipeline.machine import cpu_line
 
 
 def commit() -> str | None:
@@ -31,5 +22,5 @@ def commit() -> str | None:
 
 
 def provenance() -> dict[str, str | int | None]:
-    return {"machine": f"{os.cpu_count()} CPUs, {cpu_model()}, {platform.system()} {platform.release()}",
+    return {"machine": f"{os.cpu_count()} CPUs, {cpu_line()}, {platform.system()} {platform.release()}",
             "commit": commit()}
