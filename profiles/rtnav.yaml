@@ -66,7 +66,11 @@ stages:
     # on scenes held out of the choice (5 folds) it accepts with precision 0.94 [0.89, 0.97], recall
     # 0.84, against the global rule's 0.90 [0.85, 0.94], 0.89 (10 false acceptances against 17; a
     # wrong stop loses the episode, a missed true one can be seen again; docs/agent.md, "One threshold
-    # or one per category"). Gemma 3 270M reads the words only and does not separate them: at its old
+    # or one per category"). Vetoes (`veto`, chosen the same way on `val`: a label of the object
+    # graph's votes that marks >= 3 false candidates of a category and <= 20% targets) keep a chair
+    # also seen as a bed or couch, and a toilet also seen as a sink, from being accepted: held out on
+    # top of the per-category thresholds, precision 0.96 [0.92, 0.98], recall 0.83 (6 false, 148
+    # true accepted against 10 and 150; docs/agent.md, "Confusers"). Gemma 3 270M reads the words only and does not separate them: at its old
     # 0.62 its precision is the base rate (0.79, 46 of 47 false ones accepted); at precision >= 0.9
     # (p_yes 0.72) its recall is 0.10. Its threshold stays calibrated for
     # `--set stages.planner.params.policy.verifier.name=vlm` (an image-capable `openai` backend:
@@ -77,6 +81,7 @@ stages:
           name: detector
           min_score: 0.424
           by_category: {chair: 0.538, couch: 0.363, plant: 0.356, toilet: 0.472, tv: 0.436}
+          veto: {chair: [bed, couch], toilet: [sink]}
         accept_p_yes: 0.72
         reject_p_yes: 0.56
       synonyms: false

@@ -27,4 +27,5 @@ stages:
           name: detector
           min_score: 0.424
           by_category: {chair: 0.538, couch: 0.363, plant: 0.356, toilet: 0.472, tv: 0.436}
+          veto: {chair: [bed, couch], toilet: [sink]}
         ask_choose: false

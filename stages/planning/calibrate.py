@@ -21,7 +21,9 @@ highest recall among those whose precision reaches `--precision` (0.9: the issue
 the higher threshold; `both` searches the pairs. `--per-category`: each category's own threshold,
 chosen the same way on its candidates alone where it has enough of them (`by_category` of the
 `detector` verifier in a graph), and the two rules compared on held-out scenes (5 folds), the way to
-choose between them on `val` alone.
+choose between them on `val` alone. With it, each category's confusers (`veto` of the `detector`
+verifier): other labels of the object graph's votes that mark its false candidates (a toilet also
+seen as a sink), judged held out the same way on top of the per-category thresholds.
 """
 
 from __future__ import annotations
@@ -47,6 +49,8 @@ VERIFIERS = ("vlm", "detector", "look", "both", "oracle")
 SET_DIR = Path("data/calibration/val")
 MIN_PER_CATEGORY = 20  # a category's own threshold needs this many candidates (fewer: the global one)
 HELD_OUT_FOLDS = 5  # the global and per-category rules compared on scenes held out of their choice
+VETO_MIN_FALSE = 3  # a confuser marks at least this many of a category's false candidates
+VETO_MAX_TARGET_SHARE = 0.2  # and of the candidates it marks, at most this share are the target
 Score = float | None  # None: no answer (never an acceptance)
 
 
@@ -168,15 +172,34 @@ def per_category(scores: Sequence[Score], cands: Sequence[Candidate], precision:
     return out
 
 
+def vetoes(cands: Sequence[Candidate]) -> dict[str, list[str]]:
+    """Per category, its confusers: the other labels (the object graph's votes) carried by at least
+    VETO_MIN_FALSE of its false candidates, where at most VETO_MAX_TARGET_SHARE of the candidates
+    carrying them are the target."""
+    out: dict[str, list[str]] = {}
+    for cat in sorted({c.category for c in cands}):
+        mine = [c for c in cands if c.category == cat]
+        for lab in sorted({lb for c in mine for lb in c.other_labels}):
+            marked = [c for c in mine if lab in c.other_labels]
+            false = sum(not c.truth for c in marked)
+            if false >= VETO_MIN_FALSE and len(marked) - false <= VETO_MAX_TARGET_SHARE * len(marked):
+                out.setdefault(cat, []).append(lab)
+    return out
+
+
+def vetoed(c: Candidate, veto: dict[str, list[str]]) -> bool:
+    return any(lab in veto.get(c.category, ()) for lab in c.other_labels)
+
+
 def held_out(scores: Sequence[Score], cands: Sequence[Candidate], precision: float, folds: int = 5,
              min_candidates: int = MIN_PER_CATEGORY) -> dict[str, dict]:
-    """The global rule against the per-category rule, each judged on scenes it was not chosen on:
-    the set's scenes dealt into `folds` folds; each fold's candidates accepted by the thresholds both
-    rules choose on the other folds; the acceptances pooled over the folds. Both rules pay for their
-    choice the same way, so the per-category rule's many small choices cannot flatter it."""
+    """The global rule against the per-category rule (and that with its vetoes), each judged on scenes
+    it was not chosen on: the set's scenes dealt into `folds` folds; each fold's candidates accepted
+    by the thresholds (and vetoes) the rules choose on the other folds; the acceptances pooled over
+    the folds. Every rule pays for its choice the same way, so many small choices cannot flatter one."""
     scenes = sorted({c.scene for c in cands})
     fold_of = {s: i % folds for i, s in enumerate(scenes)}
-    accepted: dict[str, list[bool]] = {"global": [False] * len(cands), "per_category": [False] * len(cands)}
+    accepted: dict[str, list[bool]] = {r: [False] * len(cands) for r in ("global", "per_category", "per_category_veto")}
     for k in range(folds):
         train = [i for i, c in enumerate(cands) if fold_of[c.scene] != k]
         held = [i for i, c in enumerate(cands) if fold_of[c.scene] == k]
@@ -185,10 +208,12 @@ def held_out(scores: Sequence[Score], cands: Sequence[Candidate], precision: flo
             continue  # nothing reaches the precision on these folds: this fold accepts nothing
         by_cat = per_category([scores[i] for i in train], [cands[i] for i in train], precision,
                               picked["threshold"], min_candidates)["thresholds"]
+        veto = vetoes([cands[i] for i in train])
         for i in held:
             s = scores[i]
             accepted["global"][i] = s is not None and s >= picked["threshold"]
             accepted["per_category"][i] = s is not None and s >= by_cat.get(cands[i].category, picked["threshold"])
+            accepted["per_category_veto"][i] = accepted["per_category"][i] and not vetoed(cands[i], veto)
     positives = sum(c.truth for c in cands)
     out = {}
     for rule, acc in accepted.items():
@@ -222,6 +247,19 @@ def print_per_category(name: str, result: dict[str, Any], fallback: float | None
           f"{fmt_ci(pooled['precision'], pooled['precision_ci'])}, "
           f"recall {fmt_ci(pooled['recall'], pooled['recall_ci'])} "
           f"({pooled['accepted_true']} true, {pooled['accepted_false']} false accepted)")
+
+
+def print_vetoes(veto: dict[str, list[str]], scores: Sequence[Score], cands: Sequence[Candidate],
+                 thresholds: dict[str, float], fallback: float | None) -> None:
+    said = "; ".join(f"{cat}: {', '.join(labs)}" for cat, labs in veto.items()) or "none"
+    print(f"  vetoes (a confuser among the other labels: >= {VETO_MIN_FALSE} false candidates carry it, "
+          f"<= {VETO_MAX_TARGET_SHARE:.0%} of those carrying it the target): {said}")
+    acc = [s is not None and (t := thresholds.get(c.category, fallback)) is not None and s >= t and not vetoed(c, veto)
+           for s, c in zip(scores, cands, strict=True)]
+    tp = sum(a and c.truth for a, c in zip(acc, cands, strict=True))
+    r = row(tp, sum(acc) - tp, sum(c.truth for c in cands))
+    print(f"  with them (in-sample): precision {fmt_ci(r['precision'], r['precision_ci'])}, recall "
+          f"{fmt_ci(r['recall'], r['recall_ci'])} ({tp} true, {r['accepted_false']} false accepted)")
 
 
 def fmt_ci(v: float | None, ci: list[float] | None) -> str:
@@ -344,6 +382,9 @@ def main(argv: list[str] | None = None) -> int:
             fallback = chosen["threshold"] if chosen is not None else None
             by_cat = per_category(scores[v], cands, a.precision, fallback)
             print_per_category(v, by_cat, fallback)
+            if v == "detector":  # the object graph's votes: what the detector verifier can veto by
+                by_cat["veto"] = vetoes(cands)
+                print_vetoes(by_cat["veto"], scores[v], cands, by_cat["thresholds"], fallback)
             summary["verifiers"][v]["per_category"] = by_cat
             rules = held_out(scores[v], cands, a.precision, HELD_OUT_FOLDS)
             print_held_out(v, rules, HELD_OUT_FOLDS)

@@ -38,7 +38,7 @@ entered and `from` the one left.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal
 
@@ -88,16 +88,26 @@ class DetectorVerifier(BaseModel):
     # a target category's own threshold where the calibration had enough of its candidates
     # (`python -m stages.planning.calibrate --per-category`); the others use min_score
     by_category: dict[str, Annotated[float, Field(ge=0, le=1)]] = Field(default_factory=dict)
+    # a target category's confusers: a candidate whose other labels (the object graph's votes) include
+    # one is not accepted, whatever its score (`calibrate --per-category`: labels that mark false
+    # candidates on `val`, e.g. a toilet also seen as a sink); as the target, it is dropped
+    veto: dict[str, list[str]] = Field(default_factory=dict)
 
     @model_validator(mode="after")
     def _known_categories(self) -> DetectorVerifier:
-        unknown = sorted(set(self.by_category) - set(CATEGORIES))
-        if unknown:
-            raise ValueError(f"by_category: unknown categories {', '.join(unknown)} (known: {', '.join(CATEGORIES)})")
+        for name in ("by_category", "veto"):
+            unknown = sorted(set(getattr(self, name)) - set(CATEGORIES))
+            if unknown:
+                raise ValueError(f"{name}: unknown categories {', '.join(unknown)} (known: {', '.join(CATEGORIES)})")
         return self
 
     def threshold(self, category: str) -> float:
         return self.by_category.get(category, self.min_score)
+
+    def vetoed_by(self, category: str, other_labels: Sequence[str]) -> str | None:
+        """The first of the candidate's other labels that vetoes `category`, or None."""
+        vetoes = self.veto.get(category, ())
+        return next((lab for lab in other_labels if lab in vetoes), None)
 
 
 class LookVerifier(BaseModel):
@@ -238,6 +248,7 @@ class RtnavPolicy:
         self.queries_out: list[str] | None = None
         self.looked: dict[tuple[int, str], int] = {}  # (object id, label) -> the look's views already folded
         self.recheck_since: dict[int, float] = {}  # look: a provisional target within provisional_m since
+        self.vetoed: set[int] = set()  # detector verifier: objects a confuser label vetoed (recorded once)
 
     @property
     def phase(self) -> Phase:
@@ -435,7 +446,7 @@ class RtnavPolicy:
             if not (o.confirmed or recheck):
                 continue
             if isinstance(cfg.verifier, DetectorVerifier):
-                self._judge_by_score(view, o, d, cfg.verifier.threshold(view.category), records)
+                self._judge_by_score(view, o, d, cfg.verifier, records)
                 continue
             if isinstance(cfg.verifier, LookVerifier) and not self._judge_by_look(view, o, d, recheck, records):
                 continue  # decided by the look, or waiting for it; `both`: passed on to the VLM below
@@ -546,11 +557,23 @@ class RtnavPolicy:
         self._record(records, view, "accept", why, object=obj.id, provisional=provisional,
                      distance_m=round(distance_m, 2), **inputs)
 
-    def _judge_by_score(self, view: View, obj: m.MapObject, distance_m: float, min_score: float,
+    def _judge_by_score(self, view: View, obj: m.MapObject, distance_m: float, verifier: DetectorVerifier,
                         records: Records) -> None:
-        """The detector verifier: accepted at once if its score reaches min_score (a recheck up close
-        the same); below, nothing (asked again on the next tick, as the score may grow)."""
-        if obj.score < min_score:
+        """The detector verifier: accepted at once if its score reaches the category's threshold (a
+        recheck up close the same); below, nothing (asked again on the next tick, as the score may
+        grow). Vetoed (a confuser among its other labels): never accepted; the target, dropped."""
+        veto = verifier.vetoed_by(view.category, obj.other_labels)
+        if veto is not None:
+            if obj.id not in self.vetoed:
+                self.vetoed.add(obj.id)
+                why = dict(object=obj.id, label=obj.label, by=veto, score=round(obj.score, 3))
+                if self.target is not None and self.target.id == obj.id:
+                    self.accepted = None
+                    self._enter(records, view, self._explore_state(view), "veto", f"also seen as {veto}", **why)
+                else:
+                    self._record(records, view, "veto", f"also seen as {veto}", **why)
+            return
+        if obj.score < verifier.threshold(view.category):
             return
         self._verdict(obj.id).asked_m = distance_m  # a provisional target is judged again within provisional_m
         self._accept(view, obj, distance_m, records, f"detector score {obj.score:.2f}", score=obj.score,

@@ -93,6 +93,26 @@ def test_the_two_rules_are_judged_on_scenes_held_out_of_their_choice() -> None:
     assert rules["per_category"]["accepted_false"] == 1
 
 
+def test_a_confuser_is_a_label_that_marks_false_candidates_and_few_targets() -> None:
+    from stages.planning.calibrate import vetoes
+
+    def cand(scene: str, category: str, truth: bool, *others: str) -> Candidate:
+        return Candidate(scene, category, category, 0.8, 1, (0, 0, 0), (0, 0), 1.0, (0, 0, 1, 1), 0,
+                         other_labels=list(others), truth=truth)
+    # sinks mark 3 false toilets and 0 true; vases mark 3 false plants and 2 true ones (40%); benches 2
+    cands = [cand(f"s{k}", "toilet", False, "sink") for k in range(3)] + [cand("s0", "toilet", True)]
+    cands += [cand(f"s{k}", "plant", False, "vase") for k in range(3)] + [cand("s1", "plant", True, "vase")] * 2
+    cands += [cand(f"s{k}", "chair", False, "bench") for k in range(2)]
+    assert vetoes(cands) == {"toilet": ["sink"]}
+    # held out, each fold's vetoes chosen on the other scenes: one sink-marked toilet per scene leaves 2
+    # in each fold's choice, too few; two per scene leave 4, and all 6 are vetoed where they are held out
+    rules = held_out([c.score for c in cands], cands, 0.0, folds=3, min_candidates=100)  # all accepted
+    assert rules["per_category_veto"]["accepted_false"] == rules["per_category"]["accepted_false"] == 8
+    more = cands + [cand(f"s{k}", "toilet", False, "sink") for k in range(3)]  # 6: each fold's training has 4
+    rules = held_out([c.score for c in more], more, 0.0, folds=3, min_candidates=100)
+    assert rules["per_category"]["accepted_false"] - rules["per_category_veto"]["accepted_false"] == 6
+
+
 def test_a_set_kept_without_its_frames_is_read_from_its_cached_scores(tmp_path: Path,
                                                                      capsys: pytest.CaptureFixture[str]) -> None:
     import dataclasses

@@ -459,3 +459,40 @@ def test_the_detector_verifier_takes_the_target_categorys_own_threshold_where_it
         assert ([r["kind"] for r in d.records].count("accept") == 1) is accepted, by_category
     with pytest.raises(ValidationError, match="by_category: unknown categories sofa"):
         DetectorVerifier(by_category={"sofa": 0.5})
+
+
+def test_the_detector_verifier_never_accepts_a_candidate_a_confuser_vetoes() -> None:
+    from stages.planning.policy import DetectorVerifier
+
+    verifier = DetectorVerifier(min_score=0.4, veto={"couch": ["bed"]})
+    for others, accepted in (([], True), (["chair"], True), (["chair", "bed"], False)):
+        p = RtnavPolicy(PolicyConfig(verifier=verifier))
+        t = spun(p)
+        couch = obj(7, "couch", 0.0, -2.0, score=0.9, other_labels=others)
+        d = p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[couch]))
+        kinds = [r["kind"] for r in d.records]
+        assert (kinds.count("accept") == 1, kinds.count("veto") == 1) == (accepted, not accepted), others
+        d = p.tick(view(t + 1, frontiers=[(5.0, 0.0)], objects=[couch]))
+        assert "veto" not in [r["kind"] for r in d.records] and (p.target is not None) is accepted  # recorded once
+
+
+def test_a_provisional_target_a_confuser_vetoes_up_close_is_dropped() -> None:
+    from stages.planning.policy import DetectorVerifier
+
+    p = RtnavPolicy(PolicyConfig(verifier=DetectorVerifier(min_score=0.5, veto={"couch": ["bed"]})))
+    t = spun(p)
+    d = p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[obj(7, "couch", 0.0, -5.0)]))
+    assert [r["kind"] for r in d.records].count("accept") == 1 and p.target_provisional
+    seen_as_bed = obj(7, "couch", 0.0, -5.0, other_labels=["bed"])
+    d = p.tick(view(t + 1, pose=(0.0, -2.5, 0.0), frontiers=[(5.0, 0.0)], objects=[seen_as_bed]))
+    (veto,) = [r for r in d.records if r["kind"] == "veto"]
+    assert veto["by"] == "bed" and p.target is None and p.phase == "explore"
+
+
+def test_a_veto_names_known_categories() -> None:
+    from pydantic import ValidationError
+
+    from stages.planning.policy import DetectorVerifier
+
+    with pytest.raises(ValidationError, match="veto: unknown categories sofa"):
+        DetectorVerifier(veto={"sofa": ["bed"]})
