@@ -566,7 +566,9 @@ class RtnavPolicy:
         if veto is not None:
             if obj.id not in self.vetoed:
                 self.vetoed.add(obj.id)
-                why = dict(object=obj.id, label=obj.label, by=veto, score=round(obj.score, 3))
+                # threshold beside the score: whether the veto turned away what would have been accepted
+                why = dict(object=obj.id, label=obj.label, by=veto, score=round(obj.score, 3),
+                           threshold=verifier.threshold(view.category))
                 if self.target is not None and self.target.id == obj.id:
                     self.accepted = None
                     self._enter(records, view, self._explore_state(view), "veto", f"also seen as {veto}", **why)

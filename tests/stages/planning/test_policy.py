@@ -487,6 +487,7 @@ def test_a_provisional_target_a_confuser_vetoes_up_close_is_dropped() -> None:
     d = p.tick(view(t + 1, pose=(0.0, -2.5, 0.0), frontiers=[(5.0, 0.0)], objects=[seen_as_bed]))
     (veto,) = [r for r in d.records if r["kind"] == "veto"]
     assert veto["by"] == "bed" and p.target is None and p.phase == "explore"
+    assert (veto["score"], veto["threshold"]) == (0.7, 0.5)  # over it: the veto turned the target away
 
 
 def test_a_veto_names_known_categories() -> None:
