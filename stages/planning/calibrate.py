@@ -225,7 +225,7 @@ def held_out(scores: Sequence[Score], cands: Sequence[Candidate], precision: flo
 def print_held_out(name: str, result: dict[str, dict], folds: int) -> None:
     print(f"\n{name}, each rule on scenes it was not chosen on ({folds} folds of the set's scenes):")
     for rule, r in result.items():
-        print(f"  {rule.replace('_', '-'):12s} precision {fmt_ci(r['precision'], r['precision_ci'])}, "
+        print(f"  {rule.replace('_', '-'):17s} precision {fmt_ci(r['precision'], r['precision_ci'])}, "
               f"recall {fmt_ci(r['recall'], r['recall_ci'])} ({r['accepted_true']} true, "
               f"{r['accepted_false']} false accepted)")
 
@@ -387,6 +387,8 @@ def main(argv: list[str] | None = None) -> int:
                 print_vetoes(by_cat["veto"], scores[v], cands, by_cat["thresholds"], fallback)
             summary["verifiers"][v]["per_category"] = by_cat
             rules = held_out(scores[v], cands, a.precision, HELD_OUT_FOLDS)
+            if v != "detector":  # only the detector verifier has vetoes
+                rules.pop("per_category_veto")
             print_held_out(v, rules, HELD_OUT_FOLDS)
             summary["verifiers"][v]["held_out"] = {"folds": HELD_OUT_FOLDS, **rules}
     if a.out is not None:
