@@ -28,7 +28,7 @@ from bench.perception_set import render_set
 from bench.stats import machine, table
 from pipeline.errors import UserError
 from stages.detect.base import Detections, FrameInput, box_iou
-from stages.detect.centernet import COCO_LABELS, RUNNER_NAMES, CenterNetDetector, query_readout
+from stages.detect.centernet import COCO_LABELS, RUNNER_NAMES, CenterNetDetector, Heads, query_readout
 from stages.sim.assets.catalogue import load_catalogue
 from stages.sim.render import LIT
 
@@ -49,9 +49,9 @@ def verifier_thresholds(graph: Path) -> dict[str, float]:
     return {c: float(v.get("by_category", {}).get(c, v.get("min_score", 0.0))) for c in CATEGORIES}
 
 
-def readout(det: CenterNetDetector, rgb: np.ndarray, labels: dict[str, str], category: str) -> Detections:
+def readout(heads: Heads, labels: dict[str, str], category: str) -> Detections:
     channels = {COCO_LABELS.index(lab): READ_AT for lab, c in labels.items() if c == category}
-    return as_categories(query_readout(det.heads(FrameInput(rgb)), channels), labels)
+    return as_categories(query_readout(heads, channels), labels)
 
 
 def pairs(a: Detections, b: Detections) -> list[tuple[float, float]]:
@@ -73,10 +73,14 @@ def compare(runner: str, base: str, thresholds: dict[str, float]) -> list[dict]:
     det, ref = CenterNetDetector(runner=runner, threads=1), CenterNetDetector(runner=base, threads=1)
     samples = render_set(load_catalogue(), shading=LIT)
     labels = label_map()
+    paired: dict[str, list[tuple[float, float]]] = {c: [] for c in CATEGORIES}
+    for s in samples:  # one graph run per render and runner, read for every category
+        a, b = det.heads(FrameInput(s.frame.rgb)), ref.heads(FrameInput(s.frame.rgb))
+        for c in CATEGORIES:
+            paired[c] += pairs(readout(a, labels, c), readout(b, labels, c))
     rows = []
     for c in CATEGORIES:
-        got = [p for s in samples for p in pairs(readout(det, s.frame.rgb, labels, c),
-                                                  readout(ref, s.frame.rgb, labels, c))]
+        got = paired[c]
         d = np.array([x - y for x, y in got], np.float64)
         thr = thresholds[c]
         flips = sum((x >= thr) != (y >= thr) for x, y in got)
