@@ -21,12 +21,12 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from bench.perception import CATEGORIES, as_categories, label_map
 from bench.perception_set import render_set
 from bench.stats import machine, table
 from pipeline.errors import UserError
+from pipeline.graph import load_doc
 from stages.detect.base import Detections, FrameInput, box_iou
 from stages.detect.centernet import COCO_LABELS, RUNNER_NAMES, CenterNetDetector, Heads, query_readout
 from stages.sim.assets.catalogue import load_catalogue
@@ -39,7 +39,7 @@ MATCH_IOU = 0.5
 
 def verifier_thresholds(graph: Path) -> dict[str, float]:
     """Per category, the detector verifier's threshold in `graph` (by_category, else min_score)."""
-    doc = yaml.safe_load(graph.read_text())
+    doc = load_doc(graph)  # with its `extends` chain
     try:
         v = doc["stages"]["planner"]["params"]["policy"]["verifier"]
     except (KeyError, TypeError) as exc:

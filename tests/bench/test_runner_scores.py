@@ -30,6 +30,11 @@ def test_the_shipped_graph_has_a_threshold_per_category() -> None:
     assert set(got) == set(CATEGORIES) and got["chair"] == 0.538 and got["bed"] == 0.424  # bed: min_score
 
 
+def test_a_graph_that_extends_another_reads_the_merged_verifier() -> None:
+    got = verifier_thresholds(ROOT / "profiles" / "rtnav-ros2.yaml")  # extends rtnav.yaml
+    assert got == verifier_thresholds(ROOT / "profiles" / "rtnav.yaml")
+
+
 def test_a_graph_without_the_detector_verifier_is_a_one_line_error(tmp_path: Path,
                                                                   capsys: pytest.CaptureFixture[str]) -> None:
     g = tmp_path / "g.yaml"
