@@ -126,18 +126,27 @@ class Segment:
         """Map an existing channel; with `spec` or `kind`, refuse one whose layout differs."""
         name = segment_name(run, channel)
         deadline = time.monotonic() + wait_s
+        sized_by: float | None = None  # the creator opens the file, then sizes it: allow it a second
         while True:
             try:
                 shm = posix_ipc.SharedMemory(name)
-                break
             except posix_ipc.ExistentialError as exc:
                 if time.monotonic() >= deadline:
                     raise ChannelNotFound(f"channel {channel!r}: no shared-memory segment {name}") from exc
                 time.sleep(0.005)
-        try:
-            mm = mmap.mmap(shm.fd, shm.size)
-        finally:
-            shm.close_fd()
+                continue
+            try:
+                size = shm.size
+                if size >= OFF_CELLS:
+                    mm = mmap.mmap(shm.fd, size)
+                    break
+            finally:
+                shm.close_fd()
+            sized_by = sized_by if sized_by is not None else max(deadline, time.monotonic() + 1.0)
+            if time.monotonic() >= sized_by:
+                raise LayoutMismatch(f"channel {channel!r}: segment {name} is {size} bytes, "
+                                     "too small for an RTNav header")
+            time.sleep(0.005)
         for _ in range(200):  # the creator may be a few microseconds from finishing its header
             if load_acquire(mm, OFF_MAGIC) == MAGIC:
                 break

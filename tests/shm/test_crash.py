@@ -46,8 +46,13 @@ def kill_mid_writes(kind: str, run_id: str) -> None:
     p = CTX.Process(target=write_pattern, args=(kind, run_id, "cam", 60.0, True, BIG, 3))
     p.start()
     spec = pattern_spec(BIG)
-    reader = (Slot.attach(run_id, "cam", spec, wait_s=20) if kind == "slot"
-              else Ring.attach(run_id, "cam", spec, wait_s=20))
+    try:
+        reader = (Slot.attach(run_id, "cam", spec, wait_s=20) if kind == "slot"
+                  else Ring.attach(run_id, "cam", spec, wait_s=20))
+    except BaseException:  # no writer left running, nothing left in /dev/shm, whatever the failure
+        kill(p)
+        sweep_stale(f"rtnav.{run_id}.")
+        raise
     deadline = time.monotonic() + 20
     while reader.seg.published() < 20 and time.monotonic() < deadline:
         time.sleep(0.01)

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
+import posix_ipc
 import pytest
 
 from shm import ArraySpec, ChannelNotFound, LayoutMismatch, MessageError, MessageSpec, Slot, SpecError
+from shm.names import segment_name
 
 SPEC = MessageSpec((ArraySpec("img", "uint8", (4, 6, 3)), ArraySpec("pose", "float64", (3,))), meta_max=64)
 
@@ -122,3 +125,36 @@ def test_wait_wakes_on_new_message(slot: Slot, run_id: str) -> None:
     slot.write(frame(1))
     assert reader.wait(newer_than=0, timeout=1.0) is True
     reader.close()
+
+
+def test_attach_waits_for_a_segment_opened_but_not_yet_sized(run_id: str) -> None:
+    """The creator opens the file, then sizes it: an attacher in between saw 0 bytes and failed."""
+    name = segment_name(run_id, "cam")
+    empty = posix_ipc.SharedMemory(name, posix_ipc.O_CREX, mode=0o600)  # what create() has for an instant
+    empty.close_fd()
+
+    def create_for_real() -> None:
+        time.sleep(0.2)
+        posix_ipc.unlink_shared_memory(name)
+        made.append(Slot.create(run_id, "cam", SPEC))
+
+    made: list[Slot] = []
+    creator = threading.Thread(target=create_for_real)
+    creator.start()
+    reader = Slot.attach(run_id, "cam", SPEC, wait_s=5)
+    creator.join()
+    made[0].write(frame(3))
+    assert reader.read().seq == 1
+    reader.close()
+    with made[0]:
+        pass
+
+
+def test_attach_to_a_segment_that_stays_empty_is_one_line(run_id: str) -> None:
+    name = segment_name(run_id, "cam")
+    posix_ipc.SharedMemory(name, posix_ipc.O_CREX, mode=0o600).close_fd()
+    try:
+        with pytest.raises(LayoutMismatch, match=r"is 0 bytes, too small for an RTNav header"):
+            Slot.attach(run_id, "cam", SPEC)
+    finally:
+        posix_ipc.unlink_shared_memory(name)
