@@ -104,6 +104,11 @@ class DetectorVerifier(BaseModel):
     def threshold(self, category: str) -> float:
         return self.by_category.get(category, self.min_score)
 
+    def veto_labels_outside(self, vocabulary: Sequence[str]) -> list[str]:
+        """The veto labels a detector reporting in `vocabulary` never gives (a typo, or another
+        detector's label): vetoes that can never apply."""
+        return sorted({lab for labs in self.veto.values() for lab in labs} - set(vocabulary))
+
     def vetoed_by(self, category: str, other_labels: Sequence[str]) -> str | None:
         """The first of the candidate's other labels that vetoes `category`, or None."""
         vetoes = self.veto.get(category, ())

@@ -52,7 +52,15 @@ from pipeline.ports import Port
 from pipeline.stage import Inputs, Out, Outputs, Received, Stage, StageContext, StageParams
 from stages.common import messages as m
 from stages.planning.pictures import choose_picture, into, verify_picture
-from stages.planning.policy import BothVerifier, LookVerifier, PolicyConfig, Request, RtnavPolicy, View
+from stages.planning.policy import (
+    BothVerifier,
+    DetectorVerifier,
+    LookVerifier,
+    PolicyConfig,
+    Request,
+    RtnavPolicy,
+    View,
+)
 from stages.planning.synonyms import VOCABULARIES, VocabularyRanker, vocabulary_of
 from stages.verify.messages import LOOK_SCORES
 
@@ -149,6 +157,16 @@ class PlannerStage(Stage):
             return []
         return ranker(aliases)
 
+    def _check_vetoes(self) -> None:
+        """Once the detector's vocabulary is known: say which veto labels it never reports."""
+        verifier = self.ctx.params.policy.verifier
+        labels = vocabulary_of(self.vocabulary) if self.vocabulary in VOCABULARIES else None
+        if not isinstance(verifier, DetectorVerifier) or labels is None:  # open vocabulary: any label may come
+            return
+        if outside := verifier.veto_labels_outside(labels):
+            self.ctx.log.warning("verifier.veto: %s never reported by the detector (vocabulary %s): "
+                                 "those vetoes cannot apply", ", ".join(map(repr, outside)), self.vocabulary)
+
     def step(self, inputs: Inputs) -> Outputs | None:
         state = inputs["state"]
         if state is None or state.meta.done:
@@ -158,8 +176,9 @@ class PlannerStage(Stage):
         now_s = s.sim_time if self.ctx.params.policy_clock == "sim" else self.ctx_ns / 1e9
         ob = inputs["objects"]
         self.objects_in = ob if ob is not None and ob.meta.index == s.index else None
-        if ob is not None and ob.meta.index == s.index:
-            self.vocabulary = ob.meta.vocabulary or self.vocabulary
+        if ob is not None and ob.meta.index == s.index and ob.meta.vocabulary not in ("", self.vocabulary):
+            self.vocabulary = ob.meta.vocabulary
+            self._check_vetoes()
         self.inbox += [a.meta for a in inputs.get("vlm_answers") or []]
         if s.index != self.episode:
             self._report()

@@ -88,3 +88,21 @@ def test_a_synonyms_proposal_waits_for_the_detectors_vocabulary() -> None:
     assert ranked == [] and "vlm_requests" not in out
     out = planner.step(inputs(3, ob=objects([], vocabulary="categories")))  # now it is: ranked, confirmed next
     assert ranked == [["sofa"]] and [o.meta.candidates for o in out["vlm_requests"]] == [["bench"]]
+
+
+def test_a_veto_label_the_detector_never_reports_is_named_once_its_vocabulary_is_known(caplog) -> None:
+    verifier = {"name": "detector", "veto": {"chair": ["bed", "sofa"], "toilet": ["snk"]}}  # COCO says couch, sink
+    planner = PlannerStage.for_test({"policy": {"verifier": verifier}}, dims={"F": 8})
+    with caplog.at_level("WARNING", logger="rtnav.test"):
+        planner.step(inputs(1, ob=objects([], vocabulary="coco")))
+        planner.step(inputs(2, ob=objects([], vocabulary="coco")))  # the same vocabulary: said once
+    warned = [r.getMessage() for r in caplog.records if "verifier.veto" in r.getMessage()]
+    assert warned == ["verifier.veto: 'snk', 'sofa' never reported by the detector (vocabulary coco): "
+                      "those vetoes cannot apply"]
+    caplog.clear()
+    planner = PlannerStage.for_test({"policy": {"verifier": {"name": "detector", "veto": {"chair": ["bed"]}}}},
+                                    dims={"F": 8})
+    with caplog.at_level("WARNING", logger="rtnav.test"):
+        planner.step(inputs(1, ob=objects([], vocabulary="coco")))
+        planner.step(inputs(2, ob=objects([], vocabulary="open")))  # an open vocabulary may report anything
+    assert not [r for r in caplog.records if "verifier.veto" in r.getMessage()]
