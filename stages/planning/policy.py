@@ -254,6 +254,7 @@ class RtnavPolicy:
         self.looked: dict[tuple[int, str], int] = {}  # (object id, label) -> the look's views already folded
         self.recheck_since: dict[int, float] = {}  # look: a provisional target within provisional_m since
         self.vetoed: set[int] = set()  # detector verifier: objects a confuser label vetoed (recorded once)
+        self.waiting: list[int] = []  # objects accepted while another was the target, in order
 
     @property
     def phase(self) -> Phase:
@@ -322,6 +323,8 @@ class RtnavPolicy:
         self._verify_candidates(view, requests, records)
         if isinstance(self.state, Spinning):
             self._spin(view, self.state, records)
+        if isinstance(self.state, Exploring) and self.accepted is None:
+            self._take_waiting(view, records)
         if isinstance(self.state, Exploring) and self.accepted is not None:
             self._enter(records, view, Approaching(self._watchdog(view)), "approach", "target accepted",
                         object=self.accepted.obj.id, label=self.accepted.obj.label,
@@ -559,8 +562,27 @@ class RtnavPolicy:
         provisional = distance_m >= self.cfg.provisional_m
         if self.accepted is None or self.accepted.obj.id == obj.id:
             self.accepted = Target(obj, provisional, obj.label)
+        elif obj.id not in self.waiting:  # the target once this one is given up (accepted, never asked again)
+            self.waiting.append(obj.id)
         self._record(records, view, "accept", why, object=obj.id, provisional=provisional,
                      distance_m=round(distance_m, 2), **inputs)
+
+    def _take_waiting(self, view: View, records: Records) -> None:
+        """No target: the nearest object accepted while another was the target becomes it (without
+        this, an object accepted during another's approach was skipped for the rest of the episode:
+        it is never asked again once accepted). Still a candidate, neither rejected nor vetoed since."""
+        ready = [o for o in self._candidates(view) if o.id in self.waiting and o.id not in self.vetoed
+                 and self._verdict(o.id).rejections < self.cfg.blacklist_after
+                 and self._verdict(o.id).accepted_at_m is not None]
+        if not ready:
+            return
+        obj = min(ready, key=lambda o: dist(view.pose[:2], o.goal))
+        self.waiting.remove(obj.id)
+        accepted_at = self._verdict(obj.id).accepted_at_m
+        assert accepted_at is not None
+        self.accepted = Target(obj, accepted_at >= self.cfg.provisional_m, obj.label)
+        self._record(records, view, "accepted_earlier", f"accepted from {accepted_at:.1f} m while another was "
+                     "the target", object=obj.id, label=obj.label, provisional=self.accepted.provisional)
 
     def _judge_by_score(self, view: View, obj: m.MapObject, distance_m: float, verifier: DetectorVerifier,
                         records: Records) -> None:

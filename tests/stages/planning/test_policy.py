@@ -345,6 +345,34 @@ def test_a_target_given_up_gets_one_more_approach_before_the_episode_ends_explor
     assert p.stopped and p.goal.reason == "explored" and not any(r["kind"] == "retry_target" for r in records)
 
 
+def test_an_object_accepted_during_another_approach_is_the_target_once_that_one_is_given_up() -> None:
+    """val 2-0 at 0f6efcc: a true plant accepted at p_yes 0.97 while the robot was stuck on another was
+    never approached (once accepted, an object is not asked again), and the episode ended explored."""
+    p = RtnavPolicy()
+    t = spun(p)
+    first, second, third = obj(7, "couch", 0.0, -2.0), obj(8, "couch", 4.0, 0.0), obj(9, "couch", -6.0, 0.0)
+    (verify,) = p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[first])).requests[-1:]
+    p.tick(view(t + 0.1, frontiers=[(5.0, 0.0)], objects=[first], answers=[answer(verify.id, "verify", p_yes=0.97)]))
+    assert p.target.id == 7
+    both = [first, second, third]
+    asked = [r for r in p.tick(view(t + 1, frontiers=[(5.0, 0.0)], objects=both)).requests if r.kind == "verify"]
+    d = p.tick(view(t + 1.1, frontiers=[(5.0, 0.0)], objects=both,
+                    answers=[answer(r.id, "verify", p_yes=0.97) for r in asked]))
+    assert sorted(r["object"] for r in d.records if r["kind"] == "accept") == [8, 9] and p.target.id == 7
+    d = p.tick(view(t + 21, frontiers=[(5.0, 0.0)], objects=both))  # no progress on 7: given up
+    assert [r["kind"] for r in d.records] == ["target_stuck"] and p.target is None
+    d = p.tick(view(t + 21.1, frontiers=[(5.0, 0.0)], objects=both))
+    assert [r["kind"] for r in d.records] == ["accepted_earlier", "approach"]
+    assert p.phase == "approach" and p.target.id == 8  # the nearer of the two waiting
+    assert p.accepted.provisional  # accepted from 4 m: verified again within 3 m, as when it was accepted
+    p.tick(view(t + 42, frontiers=[(5.0, 0.0)], objects=both))  # stuck on 8 too: 9 next, then none
+    p.tick(view(t + 42.1, frontiers=[(5.0, 0.0)], objects=both))
+    assert p.target.id == 9
+    p.tick(view(t + 63, frontiers=[(5.0, 0.0)], objects=both))
+    p.tick(view(t + 63.1, frontiers=[(5.0, 0.0)], objects=both))
+    assert p.target is None and p.phase == "explore"
+
+
 def test_a_second_approach_starts_with_a_fresh_stall_timer() -> None:
     p = RtnavPolicy()
     t = spun(p)
