@@ -10,7 +10,7 @@ CATALOGUE := $(CACHE)/sweethome3d-furniture/catalogue-v2.json
 DETECTOR := $(CACHE)/human/centernet.json
 VAL_MINI := data/objectnav/val_mini/val_mini.json.gz
 VAL := data/objectnav/val/val.json.gz
-# the reported set: its own seed (apartments rtnav/gen-3000..3029), never used to tune or calibrate
+# the reported set: its own seed (apartments rtnav/gen-3000..3059, 2 episodes each), never used to tune or calibrate
 TEST_SPLIT := data/objectnav/test/test.json.gz
 # the episodes are regenerated when the code that makes their scenes changes
 SCENE_CODE := stages/sim/scenegen.py tools/generate_episodes.py stages/sim/assets/models.py
@@ -50,7 +50,7 @@ $(VAL): $(CATALOGUE) $(EXT) $(SCENE_CODE)
 	$(PY) -m tools.generate_episodes --seed 2 --scenes 30 --episodes-per-scene 10 --split val --out data/objectnav
 
 $(TEST_SPLIT): $(CATALOGUE) $(EXT) $(SCENE_CODE)
-	$(PY) -m tools.generate_episodes --seed 3 --scenes 30 --episodes-per-scene 2 --split test --out data/objectnav
+	$(PY) -m tools.generate_episodes --seed 3 --scenes 60 --episodes-per-scene 2 --split test --out data/objectnav
 
 build: $(INSTALLED) $(EXT)
 assets: $(CATALOGUE) $(DETECTOR) $(GEMMA)
