@@ -71,3 +71,22 @@ def test_an_escape_tries_the_next_heading_when_one_is_blocked_and_then_lets_go()
     esc.update(Pose(0.16, 0.0, math.radians(-90)), False, 0.25, 0.5)
     assert esc.update(Pose(0.16, 0.0, math.radians(-90)), True, 0.25, 0.5) is None  # every heading blocked
     assert not esc.active
+
+
+def test_collisions_with_turns_between_them_are_stuck_too_and_moving_away_is_not() -> None:
+    """val 2-0 at 5ac576c: the follower turned in place between bumps (face the path, creep, bump),
+    so no two collided states came in a row and the robot sat 36 s at one pose with no escape."""
+    esc = Escape(EscapeConfig(stuck_after=3))
+    p = Pose(0.0, 0.0, 0.0)
+    assert esc.update(p, False, 0.25, 0.5) is None  # arrived at the wall
+    for k in range(2):
+        assert esc.update(p, True, 0.25, 0.5) is None  # a creep into the wall, refused
+        turned = Pose(0.0, 0.0, 0.1 * (-1) ** k)
+        assert esc.update(turned, False, 0.25, 0.5) is None  # facing the path again: no collision
+        p = Pose(0.0, 0.0, 0.0)
+    assert esc.update(p, True, 0.25, 0.5) is not None and esc.active  # the third bump at the same place
+    away = Escape(EscapeConfig(stuck_after=3))
+    for x in (0.0, 0.03, 0.06, 0.09):  # bumps along a wall, 3 cm apart: it gets somewhere
+        assert away.update(Pose(x, 0.0, 0.0), True, 0.25, 0.5) is None
+        away.update(Pose(x + 0.03, 0.0, 0.0), False, 0.25, 0.5)
+    assert not away.active
