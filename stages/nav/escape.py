@@ -10,10 +10,10 @@ pinned at one pose (4262 and 7032 collisions in two of them).
 The rule, as bump-and-turn robots do it: after `stuck_after` collided states that each moved under
 `still_m`, with the robot within `pinned_m` of where the first of them was (the follower turns in
 place between them: collisions in a row never came, val 2-0 at 5ac576c sat 36 s at one pose, its
-heading swinging 10 degrees, with no escape), probe headings off the stuck one (+45, -45, +90, ... degrees): turn in place
-to the next, drive straight at half speed; `free_m` without a collision means free (the follower
-takes over again), a collision first means the next heading. After the last heading it gives up
-(the planner's no-progress watchdog decides then).
+heading swinging 10 degrees, with no escape), probe headings off the stuck one (+45, -45, +90,
+... degrees): turn in place to the next, drive straight at half speed; `free_m` without a
+collision means free (the follower takes over again), a collision first means the next heading.
+After the last heading it gives up (the planner's no-progress watchdog decides then).
 """
 
 from __future__ import annotations
