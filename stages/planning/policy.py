@@ -546,6 +546,7 @@ class RtnavPolicy:
             return
         if a.p_yes <= self.cfg.reject_p_yes:
             v.rejections += 1
+        v.accepted_at_m = None  # an acceptance this answer withdraws: a candidate again, up to blacklist_after
         reject = dict(object=oid, rejections=v.rejections, p_yes=a.p_yes, point=list(req.points[0]))
         if self.target is not None and self.target.id == oid:
             # a provisional target not confirmed up close: back to exploring
@@ -652,6 +653,7 @@ class RtnavPolicy:
             self._record(records, view, "look_undecided", f"look score {s:.2f}", object=obj.id, **inputs)
             return False
         v.rejections += 1
+        v.accepted_at_m = None  # as the VLM's rejection: a candidate again, up to blacklist_after
         reject = dict(object=obj.id, rejections=v.rejections, **inputs)
         if self.target is not None and self.target.id == obj.id:  # a provisional target: back to exploring
             self.accepted = None

@@ -156,6 +156,29 @@ def test_a_target_accepted_from_afar_is_verified_again_up_close() -> None:
     assert p.target is None and p.phase == "explore"  # rejected up close: back to exploring
 
 
+def test_a_target_rejected_up_close_after_an_acceptance_from_afar_is_asked_again_with_new_views() -> None:
+    """val 0-0 at 3945194: a true TV accepted at p_yes 0.97 from 4.4 m, then 0.03 at the check within
+    3 m (the oracle's 5% wrong answer), was never asked again (its acceptance from afar stood, and an
+    accepted object is not asked), and the episode ended explored, one rejection of three used."""
+    p = RtnavPolicy()
+    t = spun(p)
+    tv = obj(7, "couch", 0.0, -5.0)
+    (verify,) = p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[tv])).requests[-1:]
+    p.tick(view(t + 0.1, frontiers=[(5.0, 0.0)], objects=[tv], answers=[answer(verify.id, "verify", p_yes=0.97)]))
+    near = (0.0, -2.5, 0.0)
+    (recheck,) = verify_requests(p.tick(view(t + 5, pose=near, frontiers=[(5.0, 0.0)], objects=[tv])))
+    p.tick(view(t + 5.1, pose=near, frontiers=[(5.0, 0.0)], objects=[tv],
+                answers=[answer(recheck.id, "verify", p_yes=0.03)]))
+    assert p.target is None
+    assert not verify_requests(p.tick(view(t + 6, pose=near, frontiers=[(5.0, 0.0)], objects=[tv])))  # no new evidence
+    seen_more = obj(7, "couch", 0.0, -5.0, n_views=5)
+    (again,) = verify_requests(p.tick(view(t + 7, pose=near, frontiers=[(5.0, 0.0)], objects=[seen_more])))
+    d = p.tick(view(t + 7.1, pose=near, frontiers=[(5.0, 0.0)], objects=[seen_more],
+                    answers=[answer(again.id, "verify", p_yes=0.97)]))
+    assert p.target.id == 7 and not p.target_provisional and p.phase == "approach"
+    assert [r["kind"] for r in d.records][:2] == ["accept", "approach"]
+
+
 def verify_requests(d) -> list:
     return [r for r in d.requests if r.kind == "verify"]
 
