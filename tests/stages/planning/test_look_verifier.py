@@ -109,6 +109,19 @@ def test_a_provisional_target_waits_for_a_look_from_up_close_then_judges_the_new
     assert p.target is not None and not p.target_provisional
 
 
+def test_a_target_the_look_rejects_up_close_is_judged_again_by_its_next_look() -> None:
+    """As the VLM's: the rejection withdraws the acceptance from afar (it stood, and an accepted
+    object is not judged again), so a later look that accepts makes it the target."""
+    p, t = policy()
+    near = (0.0, -4.5, 0.0)
+    p.tick(view(t, [couch(z=-5.0)], look(0.9, 1)))
+    p.tick(view(t + 1, [couch(z=-5.0)], look(0.9, 1), pose=near))
+    p.tick(view(t + 2, [couch(z=-5.0)], look(0.05, 2), pose=near))
+    assert p.target is None
+    d = p.tick(view(t + 3, [couch(z=-5.0)], look(0.9, 3), pose=near))
+    assert kinds(d) == ["accept"] and p.target.id == 7 and not p.target_provisional
+
+
 def test_both_asks_the_vlm_only_after_the_look_accepts_and_the_vlm_decides() -> None:
     p, t = policy("both")
     d = p.tick(view(t, [couch()], look(0.3, 1)))  # undecided: no question
