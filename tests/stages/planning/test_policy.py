@@ -162,15 +162,16 @@ def test_a_target_rejected_up_close_after_an_acceptance_from_afar_is_asked_again
     accepted object is not asked), and the episode ended explored, one rejection of three used."""
     p = RtnavPolicy()
     t = spun(p)
-    tv = obj(7, "couch", 0.0, -5.0)
-    (verify,) = p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[tv])).requests[-1:]
-    p.tick(view(t + 0.1, frontiers=[(5.0, 0.0)], objects=[tv], answers=[answer(verify.id, "verify", p_yes=0.97)]))
+    target = obj(7, "couch", 0.0, -5.0)  # the TV, as the couch these helpers ask for
+    (verify,) = p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[target])).requests[-1:]
+    p.tick(view(t + 0.1, frontiers=[(5.0, 0.0)], objects=[target], answers=[answer(verify.id, "verify", p_yes=0.97)]))
     near = (0.0, -2.5, 0.0)
-    (recheck,) = verify_requests(p.tick(view(t + 5, pose=near, frontiers=[(5.0, 0.0)], objects=[tv])))
-    p.tick(view(t + 5.1, pose=near, frontiers=[(5.0, 0.0)], objects=[tv],
+    (recheck,) = verify_requests(p.tick(view(t + 5, pose=near, frontiers=[(5.0, 0.0)], objects=[target])))
+    p.tick(view(t + 5.1, pose=near, frontiers=[(5.0, 0.0)], objects=[target],
                 answers=[answer(recheck.id, "verify", p_yes=0.03)]))
     assert p.target is None
-    assert not verify_requests(p.tick(view(t + 6, pose=near, frontiers=[(5.0, 0.0)], objects=[tv])))  # no new evidence
+    # no new evidence, no question
+    assert not verify_requests(p.tick(view(t + 6, pose=near, frontiers=[(5.0, 0.0)], objects=[target])))
     seen_more = obj(7, "couch", 0.0, -5.0, n_views=5)
     (again,) = verify_requests(p.tick(view(t + 7, pose=near, frontiers=[(5.0, 0.0)], objects=[seen_more])))
     d = p.tick(view(t + 7.1, pose=near, frontiers=[(5.0, 0.0)], objects=[seen_more],
