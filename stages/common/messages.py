@@ -124,6 +124,7 @@ class MapObject(Meta):
     # boxes show; the goal is their edge nearest the robot); None with the goal
     core: tuple[float, float] | None = None
     other_labels: list[str] = []  # the other labels detections voted for it, most votes first (competing labels)
+    merged_ids: list[int] = []  # the objects merged into it (gone from the graph): a target's id may be among them
     best_view: BestView | None = None
 
 

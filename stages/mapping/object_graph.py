@@ -11,7 +11,8 @@ Rules, with their parameters in `GraphConfig`:
   voxel in common, i.e. 3D IoU > 0) or whose centroid is within 0.5 m; an object of another label
   takes it only when they overlap strongly (shared voxels >= half of the smaller set). Among
   candidates the most shared voxels, then the nearest centroid, wins. After a merge, objects that
-  now satisfy the same rule with the grown object are merged into it too (the lower id survives).
+  now satisfy the same rule with the grown object are merged into it too (the lower id survives,
+  and lists the ids it absorbed, `merged_ids`, so a reader holding a vanished id can follow it).
 - Labels: each detection votes its label with its score; an object's label is the argmax of the
   summed votes (ties: the higher best score); its score is the best score seen for that label.
 - Views: a firm detection counts as a new view when its frame id is new and its camera pose differs
@@ -160,6 +161,7 @@ class GraphObject:
     confirmed: bool = False
     last_frame: int = -1
     best: BestSeen | None = None  # the detection it was best seen in (boxes given to add_detection only)
+    merged_ids: list[int] = field(default_factory=list)  # the objects merged into it (and into those), ascending ids
     # the voxels each label's detections brought (their union is `voxels`): the goal is the label's own
     label_voxels: dict[str, VoxelSet] = field(default_factory=dict, repr=False)
     # cached (label, voxel points of the goal cluster): a new detection or a relabelling makes it stale
@@ -321,7 +323,7 @@ class ObjectGraph:
                 "confirmed": o.confirmed, "blacklisted": o.blacklisted, "provisional": o.provisional,
                 "goal": None if goal is None else [round(goal[0], 3), round(goal[1], 3)],
                 "core": None if core is None else [round(core[0], 3), round(core[1], 3)],
-                "other_labels": o.other_labels,
+                "other_labels": o.other_labels, "merged_ids": o.merged_ids,
                 "best_view": None if o.best is None else {"frame_id": o.best.frame_id, "score": round(o.best.score, 4),
                                                           "box": [round(v, 1) for v in o.best.box]},
             })
@@ -407,6 +409,7 @@ class ObjectGraph:
             keep.blacklisted = keep.blacklisted or gone.blacklisted
             keep.last_frame = max(keep.last_frame, gone.last_frame)
             keep.best = _better(keep.best, gone.best)
+            keep.merged_ids = sorted({*keep.merged_ids, *gone.merged_ids, gone.id})
             keep.confirmed = keep.n_views >= self.cfg.min_views
             del self._objects[gone.id]
             obj = keep

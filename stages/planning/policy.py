@@ -25,6 +25,7 @@ decide. The phases of an episode (`state.Phase`; each has its own state, made on
 - approach: the accepted target's goal point; stop within `stop_radius_m` of it, or when stalled
   near it; no path to it, or no progress towards it (< 0.15 m in 20 s, farther than the stall
   radius), gives it up and explores on (it gets one more approach once nothing is left to explore);
+  a target the object graph merges into another object of its labels goes on as that object;
 - watchdogs: no progress (< 0.15 m in 20 s) and oscillation (`oscillation.py`: 6 of the last 8
   turns are left/right flips, for 5 s, going nowhere) ban the frontier; no frontier for 5 s spins again
   and lifts the bans (the paper clears the explored area), and a second time with none means the
@@ -521,6 +522,11 @@ class RtnavPolicy:
     def _fold_verdict(self, view: View, req: Request, a: m.VlmAnswerMeta, records: Records) -> None:
         oid = req.object_id
         assert oid is not None
+        keep = self._keeper(view, oid)
+        if keep is not None:  # asked about an object merged away since: the answer is about the one it became
+            if self.target is not None and self.target.id == oid:
+                self._follow_merge(view, records)
+            oid = keep.id
         v = self._verdict(oid)
         if a.error is not None or a.p_yes is None:  # never read as yes: asked again a little later, or given up
             v.failures += 1
@@ -666,6 +672,8 @@ class RtnavPolicy:
         cfg = self.cfg
         assert self.accepted is not None
         cur = next((o for o in view.objects if o.id == self.accepted.obj.id), None)
+        if cur is None:
+            cur = self._follow_merge(view, records)
         if cur is None or cur.blacklisted or cur.goal is None:
             lost = self.accepted.obj.id
             self.accepted = None
@@ -707,6 +715,43 @@ class RtnavPolicy:
             ap.near_since, ap.near_best_m, ap.near_best_path_m = view.now_s, d, left
         elif view.now_s - ap.near_since >= cfg.stall_s:
             self._stop(view, records, "found", f"stalled {d:.2f} m from the {cur.label}", **labels)
+
+    def _keeper(self, view: View, oid: int) -> m.MapObject | None:
+        """The object of the target's labels that absorbed object `oid` (the graph merges two objects
+        into the lower id), if `oid` is gone from the graph and one did."""
+        if any(o.id == oid for o in view.objects):
+            return None
+        labels = set(view.target_labels)
+        return next((o for o in view.objects if oid in o.merged_ids and o.label in labels), None)
+
+    def _follow_merge(self, view: View, records: Records) -> m.MapObject | None:
+        """The target merged into another object of its labels: that object is the target now, with
+        the target's verdict folded into its own (the acceptance, the farthest it was asked from, the
+        rejections of either). Without this a target the object graph merged away was lost and the
+        object it became was asked afresh (or never, when that one was rejected before): at 10 frames a
+        second two detections of one TV often start two objects that meet later."""
+        assert self.accepted is not None
+        gone = self.accepted.obj.id
+        keep = self._keeper(view, gone)
+        if keep is None:
+            return None
+        old, new = self._verdict(gone), self._verdict(keep.id)
+        new.rejections = max(new.rejections, old.rejections)
+        if new.rejections >= self.cfg.blacklist_after:
+            return None
+        if new.accepted_at_m is None:
+            new.accepted_at_m = old.accepted_at_m
+        new.asked_m = min(new.asked_m, old.asked_m)
+        new.asked_views = max(new.asked_views, old.asked_views)
+        since = self.recheck_since.pop(gone, None)
+        if since is not None:
+            self.recheck_since[keep.id] = min(since, self.recheck_since.get(keep.id, since))
+        if keep.id in self.waiting:
+            self.waiting.remove(keep.id)
+        self.accepted = Target(keep, self.accepted.provisional, self.accepted.label)
+        self._record(records, view, "target_merged", "the target merged into another object of its labels",
+                     object=keep.id, merged=gone, label=keep.label, provisional=self.accepted.provisional)
+        return keep
 
     def _drop_relabelled(self, view: View, records: Records, obj: m.MapObject) -> None:
         """A provisional target the object graph's votes relabelled to none of the target's labels: it

@@ -179,6 +179,19 @@ def test_objects_bridged_by_a_detection_merge() -> None:
     c = g.add_detection("table", 0.8, blob((3.0, 0.5, 0.5), size=1.4, n=5000, seed=2), 3, POSE)
     assert c == a and len(g) == 1
     assert g.get(a).n_detections == 3
+    assert g.get(a).merged_ids == [b]  # the survivor names what it absorbed (a target's id may be among them)
+    assert g.to_message()[0]["merged_ids"] == [b]
+
+
+def test_merged_ids_carry_over_a_chain_of_merges() -> None:
+    g = ObjectGraph()
+    a = g.add_detection("table", 0.8, blob((3.0, 0.5, 0.0)), 1, POSE)
+    b = g.add_detection("table", 0.8, blob((3.0, 0.5, 1.0), seed=1), 2, POSE)
+    c = g.add_detection("table", 0.8, blob((3.0, 0.5, 2.0), seed=3), 3, POSE)
+    g.add_detection("table", 0.8, blob((3.0, 0.5, 1.5), size=1.4, n=5000, seed=2), 4, POSE)  # b and c meet
+    assert len(g) == 2 and g.get(b).merged_ids == [c]
+    g.add_detection("table", 0.8, blob((3.0, 0.5, 0.5), size=1.4, n=5000, seed=4), 5, POSE)  # then a and b
+    assert len(g) == 1 and g.get(a).merged_ids == [b, c]
 
 
 def test_message_is_plain_and_msgpack_able() -> None:

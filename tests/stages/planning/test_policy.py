@@ -456,6 +456,42 @@ def test_a_shortening_path_or_a_moved_goal_point_is_no_stall() -> None:
     assert d.goal.kind == "stop" and d.records[-1]["reason"] == "stalled 1.04 m from the couch"
 
 
+def test_a_target_the_graph_merges_into_another_object_of_its_labels_goes_on_as_that_object() -> None:
+    """Before: the target's id gone from the graph was `target_lost` (back to exploring), and the
+    object it merged into, a candidate never confirmed or asked, started from nothing."""
+    p, t = approaching(obj(9, "couch", 0.0, -2.0))
+    keeper = obj(4, "couch", 0.2, -2.1, n_views=1, confirmed=False, merged_ids=[9])  # the lower id survives
+    d = p.tick(view(t, (0.0, -1.0, 0.0), objects=[keeper]))
+    assert p.phase == "approach" and p.target.id == 4 and not p.target_provisional
+    (rec,) = [r for r in d.records if r["kind"] == "target_merged"]
+    assert (rec["object"], rec["merged"]) == (4, 9) and not [r for r in d.records if r["kind"] == "target_lost"]
+    assert p.verdicts[4].accepted_at_m == p.verdicts[9].accepted_at_m
+    assert (d.goal.kind, d.goal.x, d.goal.z) == ("point", 0.2, -2.1)
+    d = p.tick(view(t + 1, (0.0, -1.7, 0.0), objects=[keeper]))
+    assert d.goal.kind == "stop" and d.goal.reason == "found"
+
+
+@pytest.mark.parametrize("keeper, why", [
+    (obj(4, "table", 0.2, -2.1, merged_ids=[9]), "merged into an object of another label"),
+    (obj(4, "couch", 0.2, -2.1, merged_ids=[3]), "merged into none"),
+])
+def test_a_target_gone_from_the_graph_is_lost_unless_an_object_of_its_labels_took_it(keeper, why) -> None:
+    p, t = approaching(obj(9, "couch", 0.0, -2.0))
+    d = p.tick(view(t, (0.0, -1.0, 0.0), frontiers=[(5.0, 0.0)], objects=[keeper]))
+    assert p.target is None and p.phase == "explore", why
+    assert [r["kind"] for r in d.records if r["kind"].startswith("target_")] == ["target_lost"]
+
+
+def test_an_answer_about_an_object_merged_away_since_is_about_the_object_it_became() -> None:
+    p = RtnavPolicy()
+    t = spun(p)
+    couch = obj(9, "couch", 0.0, -2.0)
+    (verify,) = verify_requests(p.tick(view(t, frontiers=[(5.0, 0.0)], objects=[couch])))
+    keeper = obj(4, "couch", 0.1, -2.0, merged_ids=[9])
+    p.tick(view(t + 0.1, frontiers=[(5.0, 0.0)], objects=[keeper], answers=[answer(verify.id, "verify", p_yes=0.97)]))
+    assert p.target is not None and p.target.id == 4 and p.phase == "approach"
+
+
 def test_a_provisional_target_relabelled_by_the_graph_is_dropped_and_verified_afresh_if_it_turns_back() -> None:
     p = RtnavPolicy()
     t = spun(p)
