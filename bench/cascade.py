@@ -10,7 +10,10 @@ query readout at its own thresholds scaled by each `factor` (under 1: more propo
 proposal confirmed when the look (`stages.verify.look`: its box expanded, cropped, re-detected by
 the reference, the label's channel read at the crop's centre) scores it at `accept` or more (0.177:
 the look verifier's calibrated default); per category, recall and precision with counts and 95%
-Wilson intervals, beside the fast runner alone and the reference on the whole frame. The same
+Wilson intervals, beside the fast runner alone and the reference on the whole frame. A second
+cascade confirms on the whole frame instead of the crop: the reference's own readout of a category,
+run only on the frames where the fast runner proposes it (with the share of frames it ran on,
+its cost). The same
 lit renders of scenes 101-108 as `bench.perception`; nothing here is chosen on them: the grid is
 printed whole.
 """
@@ -75,6 +78,31 @@ def cascade_scores(samples: Sequence[Sample], proposer: CenterNetDetector, look:
                 for a in accepts:
                     score(as_categories(confirmed(det, looks, a), labels), s.truth, c, out[(f, a)][c])
     return out
+
+
+def frame_cascade_scores(samples: Sequence[Sample], proposer: CenterNetDetector, careful: CenterNetDetector,
+                         labels: dict[str, str], factors: Sequence[float]
+                         ) -> tuple[dict[float, Scores], dict[float, float]]:
+    """Per factor and category: the careful runner's readout of a category on the whole frame, run
+    only on frames where the proposer proposes that category (at its thresholds x factor); and per
+    factor the share of (frame, category) pairs on which the careful runner ran (its cost)."""
+    coco_of: dict[str, list[str]] = {}
+    for lab, cat in labels.items():
+        coco_of.setdefault(cat, []).append(lab)
+    out = {f: {c: CategoryScore() for c in CATEGORIES} for f in factors}
+    ran = dict.fromkeys(factors, 0)
+    for s in samples:
+        fast = proposer.heads(FrameInput(s.frame.rgb))
+        slow = careful.heads(FrameInput(s.frame.rgb))
+        for c in CATEGORIES:
+            own = query_thresholds(coco_of.get(c, []), proposer.runner)
+            theirs = query_readout(slow, query_thresholds(coco_of.get(c, []), careful.runner))
+            for f in factors:
+                proposed = len(as_categories(query_readout(fast, scaled(own, f)), labels).of({c})) > 0
+                ran[f] += proposed
+                score(as_categories(theirs if proposed else Detections(), labels), s.truth, c, out[f][c])
+    pairs = max(1, len(samples) * len(CATEGORIES))
+    return out, {f: n / pairs for f, n in ran.items()}
 
 
 def readout_scores(samples: Sequence[Sample], det: CenterNetDetector, labels: dict[str, str]) -> Scores:
@@ -142,6 +170,10 @@ def main(argv: list[str] | None = None) -> int:
     results += rows("reference alone", readout_scores(samples, looker.detector, labels))
     for (f, a), by_cat in cascade_scores(samples, proposer, look, labels, args.factors, args.accepts).items():
         results += rows(f"{proposer.runner} x{f:g} + look >= {a:g}", by_cat)
+    framewise, ran = frame_cascade_scores(samples, proposer, looker.detector, labels, args.factors)
+    for f, by_cat in framewise.items():
+        results += [{**r, "careful_share": ran[f]}
+                    for r in rows(f"{proposer.runner} x{f:g} -> reference frame ({ran[f]:.0%} ran)", by_cat)]
     if args.json:
         doc = {"bench": "cascade", "machine": machine(), "renders": len(samples), "shading": "lit",
                "proposer": proposer.runner, "look": LookConfig().model_dump(), "results": results}

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from bench.cascade import cascade_scores, confirmed, main, scaled
+from bench.cascade import cascade_scores, confirmed, frame_cascade_scores, main, readout_scores, scaled
 from bench.perception import CATEGORIES, label_map
 from bench.perception_set import render_set
 from stages.detect.base import Detections
@@ -48,7 +48,8 @@ def test_quick_json_names_every_case_and_category(capsys: pytest.CaptureFixture[
     assert main(["--json", "--quick", "--runner", "fast-320", "--factors", "1", "--accepts", "0.177"]) == 0
     doc = json.loads(capsys.readouterr().out)
     cases = {r["case"] for r in doc["results"]}
-    assert cases == {"fast-320 alone", "reference alone", "fast-320 x1 + look >= 0.177"}
+    assert cases == {"fast-320 alone", "reference alone", "fast-320 x1 + look >= 0.177",
+                     next(k for k in cases if k.startswith("fast-320 x1 -> reference frame ("))}
     assert all({r["category"] for r in doc["results"] if r["case"] == k} == set(CATEGORIES) for k in cases)
     assert doc["look"]["runner"] == "reference"
 
@@ -57,3 +58,13 @@ def test_a_bad_grid_is_a_one_line_usage_error(capsys: pytest.CaptureFixture[str]
     with pytest.raises(SystemExit) as e:
         main(["--factors", "1,x"])
     assert e.value.code == 2 and "expected comma-separated numbers, not '1,x'" in capsys.readouterr().err
+
+
+def test_the_framewise_cascade_is_the_careful_runner_where_the_proposer_proposes() -> None:
+    samples = render_set(load_catalogue(), seeds=(101,), shading=LIT)[:4]
+    fast = CenterNetDetector(runner="fast-320")
+    got, ran = frame_cascade_scores(samples, fast, fast, label_map(), [1.0, 0.5])
+    assert 0 < ran[1.0] <= ran[0.5] <= 1
+    for c in CATEGORIES:  # the proposer as its own careful runner: exactly its own readout
+        alone = readout_scores(samples, fast, label_map())[c]
+        assert (got[1.0][c].true_pos, got[1.0][c].false_pos) == (alone.true_pos, alone.false_pos)
