@@ -41,6 +41,8 @@ def test_the_shipped_agent_detects_asks_folds_answers_and_ends_with_a_reason(tmp
     (ep,) = rows(p.run_dir / "episodes.jsonl")
     assert ep["end_reason"] in END_REASONS, ep
     assert ep["detector_frames"] > 10, ep  # CenterNet saw frames of its own
+    # no planner row: the planner never finished an episode (restarted, e.g. taken as hung under load)
+    assert "planner_requests" in ep, (ep, p.output[-3000:])
     assert sum(ep["planner_requests"].values()) >= 1, ep  # it asked
     decisions = rows(p.run_dir / "decisions.jsonl")
     folded = [d for d in decisions
