@@ -41,6 +41,14 @@ from stages.verify.look import LookConfig, Looker
 LookFn = Callable[[Sample, tuple[float, ...], str], float]
 
 
+def labels_of(labels: dict[str, str]) -> dict[str, list[str]]:
+    """Category -> its COCO labels (the inverse of bench.perception.label_map)."""
+    out: dict[str, list[str]] = {}
+    for lab, cat in labels.items():
+        out.setdefault(cat, []).append(lab)
+    return out
+
+
 def confirmed(det: Detections, looks: Sequence[float], accept: float) -> Detections:
     """The proposals whose look score reaches `accept`."""
     return det.select([i for i, s in enumerate(looks) if s >= accept])
@@ -58,9 +66,7 @@ def cascade_scores(samples: Sequence[Sample], proposer: CenterNetDetector, look:
                    factors: Sequence[float], accepts: Sequence[float]) -> dict[tuple[float, float], Scores]:
     """Per (factor, accept) and category: proposals at the scaled thresholds, kept when the look
     accepts them. A proposal is looked at once (its score is reused for every accept)."""
-    coco_of: dict[str, list[str]] = {}
-    for lab, cat in labels.items():
-        coco_of.setdefault(cat, []).append(lab)
+    coco_of = labels_of(labels)
     out = {(f, a): {c: CategoryScore() for c in CATEGORIES} for f in factors for a in accepts}
     for s in samples:
         heads = proposer.heads(FrameInput(s.frame.rgb))
@@ -86,9 +92,7 @@ def frame_cascade_scores(samples: Sequence[Sample], proposer: CenterNetDetector,
     """Per factor and category: the careful runner's readout of a category on the whole frame, run
     only on frames where the proposer proposes that category (at its thresholds x factor); and per
     factor the share of (frame, category) pairs on which the careful runner ran (its cost)."""
-    coco_of: dict[str, list[str]] = {}
-    for lab, cat in labels.items():
-        coco_of.setdefault(cat, []).append(lab)
+    coco_of = labels_of(labels)
     out = {f: {c: CategoryScore() for c in CATEGORIES} for f in factors}
     ran = dict.fromkeys(factors, 0)
     for s in samples:
@@ -107,9 +111,7 @@ def frame_cascade_scores(samples: Sequence[Sample], proposer: CenterNetDetector,
 
 def readout_scores(samples: Sequence[Sample], det: CenterNetDetector, labels: dict[str, str]) -> Scores:
     """One runner's query readout at its own thresholds (bench.perception's `query` row)."""
-    coco_of: dict[str, list[str]] = {}
-    for lab, cat in labels.items():
-        coco_of.setdefault(cat, []).append(lab)
+    coco_of = labels_of(labels)
     out = {c: CategoryScore() for c in CATEGORIES}
     for s in samples:
         heads = det.heads(FrameInput(s.frame.rgb))
