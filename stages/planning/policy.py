@@ -726,7 +726,7 @@ class RtnavPolicy:
 
     def _follow_merge(self, view: View, records: Records) -> m.MapObject | None:
         """The target merged into another object of its labels: that object is the target now, with
-        the target's verdict folded into its own (the acceptance, the farthest it was asked from, the
+        the target's verdict folded into its own (the acceptance, the nearest it was asked from, the
         rejections of either). Without this a target the object graph merged away was lost and the
         object it became was asked afresh (or never, when that one was rejected before): at 10 frames a
         second two detections of one TV often start two objects that meet later."""
