@@ -27,7 +27,7 @@ from collections.abc import Callable, Sequence
 
 import torch
 
-from bench.perception import CATEGORIES, as_categories, label_map
+from bench.perception import CATEGORIES, as_categories, label_map, score_readouts
 from bench.perception_set import CategoryScore, Sample, render_set, score
 from bench.stats import machine, table, wilson
 from pipeline.errors import UserError
@@ -111,14 +111,7 @@ def frame_cascade_scores(samples: Sequence[Sample], proposer: CenterNetDetector,
 
 def readout_scores(samples: Sequence[Sample], det: CenterNetDetector, labels: dict[str, str]) -> Scores:
     """One runner's query readout at its own thresholds (bench.perception's `query` row)."""
-    coco_of = labels_of(labels)
-    out = {c: CategoryScore() for c in CATEGORIES}
-    for s in samples:
-        heads = det.heads(FrameInput(s.frame.rgb))
-        for c in CATEGORIES:
-            score(as_categories(query_readout(heads, query_thresholds(coco_of.get(c, []), det.runner)), labels),
-                  s.truth, c, out[c])
-    return out
+    return score_readouts(det, list(samples), labels)["query"]
 
 
 def rows(case: str, by_cat: Scores) -> list[dict]:
