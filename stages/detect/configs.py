@@ -38,9 +38,10 @@ class CenterNetConfig(DetectorConfig):
     name: Literal["centernet"] = "centernet"
     vocabulary: ClassVar[str] = "coco"
     threshold: float = Field(default=0.25, ge=0, le=1)
-    # centernet.RUNNER_NAMES; 'auto-320': bf16-320 where the CPU has native bf16, else fast-320
+    # centernet.RUNNER_NAMES; 'auto-512': bf16 (at 512) where the CPU has native bf16, else fast (TF.js-exact);
+    # 'auto-320': bf16-320 where the CPU has native bf16, else fast-320
     runner: Literal["reference", "fast", "bf16", "fast-384", "bf16-384", "fast-320", "bf16-320",
-                    "auto-320"] = "reference"
+                    "auto-320", "auto-512"] = "reference"
 
     def check(self) -> None:
         from stages.detect.assets import centernet_model_json

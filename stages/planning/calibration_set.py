@@ -158,7 +158,7 @@ def scene_candidates(scene: Scene, episodes: list[Episode], detector: CenterNetD
     return out
 
 
-def build_set(episodes: list[Episode], catalogue: list[Model], out_dir: Path, runner: str = "auto-320",
+def build_set(episodes: list[Episode], catalogue: list[Model], out_dir: Path, runner: str = "auto-512",
               scenes: int | None = None, starts: int = 4, wander: int = 12, seed: int = 0,
               progress: Callable[[str], None] | None = None) -> list[Candidate]:
     """Build the set over the episodes' scenes (the first `scenes` of them, sorted) and write

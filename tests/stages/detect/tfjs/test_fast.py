@@ -80,17 +80,18 @@ def test_runner_presets_pick_the_variant_and_input() -> None:
     det = CenterNetDetector(runner="fast-384")
     assert (det.model.variant, det.size) == ("fast", 384) and RUNNERS["bf16-384"] == ("bf16", 384)
     assert CenterNetDetector().model.variant == "reference"
-    with pytest.raises(UserError, match=r"runner must be one of .*auto-320, not 'int4'"):
+    with pytest.raises(UserError, match=r"runner must be one of .*auto-320, auto-512, not 'int4'"):
         CenterNetDetector(runner="int4")
 
 
-@pytest.mark.parametrize(("native", "convs", "expected"), [(True, True, "bf16-320"), (False, True, "fast-320"),
-                                                            (False, False, "fast-320")])
-def test_auto_runner_takes_bf16_only_where_the_cpu_has_it_natively(monkeypatch: pytest.MonkeyPatch, native: bool,
-                                                                   convs: bool, expected: str) -> None:
+@pytest.mark.parametrize(("auto", "native", "convs", "expected"), [
+    ("auto-320", True, True, "bf16-320"), ("auto-320", False, True, "fast-320"), ("auto-320", False, False, "fast-320"),
+    ("auto-512", True, True, "bf16"), ("auto-512", False, True, "fast"), ("auto-512", False, False, "fast")])
+def test_auto_runner_takes_bf16_only_where_the_cpu_has_it_natively(monkeypatch: pytest.MonkeyPatch, auto: str,
+                                                                   native: bool, convs: bool, expected: str) -> None:
     monkeypatch.setattr(centernet, "native_bf16", lambda: native)
     monkeypatch.setattr(centernet, "bf16_convolutions", lambda: convs)
-    assert resolve_runner("auto-320") == expected
+    assert resolve_runner(auto) == expected
     assert resolve_runner("fast") == "fast"
 
 
