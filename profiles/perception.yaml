@@ -34,7 +34,7 @@ stages:
     threads: 1
     reads: [obs]
     writes: [detections]
-    params: {backend: {name: centernet, runner: auto-320}}  # bf16-320 with native bf16, else fast-320 (docs/perception.md: runner variants)
+    params: {backend: {name: centernet, runner: auto-512}}  # bf16 at 512 with native bf16, else fast (docs/perception.md: runner variants)
   mapper:
     impl: stages.mapping.stage:MapperStage
     trigger: obs

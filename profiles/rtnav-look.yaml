@@ -3,8 +3,8 @@
 # re-detected at the reference runner's full 512 x 512 input), the CPU STAND-IN for "the VLM looks at
 # the crop". The VLM (Gemma 3 270M, as rtnav.yaml) still chooses the frontiers. `--set
 # stages.planner.params.policy.verifier.name=both` asks the VLM too, after the look accepts: the pair
-# calibrated is look 0.177 then p_yes 0.572 (add --set stages.planner.params.policy.accept_p_yes=0.572:
-# Gemma then accepts nearly all, so `both` is the look); at the inherited 0.72 its recall is 0.08.
+# calibrated is look 0.257 then p_yes 0.596 (add --set stages.planner.params.policy.accept_p_yes=0.596:
+# Gemma then accepts nearly all, so `both` is the look); at the inherited 0.71 its recall is 0.19.
 #   python -m pipeline run profiles/rtnav-look.yaml --episodes data/objectnav/val_mini/val_mini.json.gz --limit 3
 extends: rtnav.yaml
 channels:
@@ -26,6 +26,8 @@ stages:
     restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
   planner:
     reads: [state, frontiers, objects, nav_status, vlm_answers, look_scores]
-    # the look's thresholds are the policy's defaults (stages/planning/policy.py: LookVerifier, 0.177
-    # and 0.02), calibrated by `python -m stages.planning.calibrate` (docs/agent.md)
-    params: {policy: {verifier: {name: look}}}
+    # the look's accept, calibrated by `python -m stages.planning.calibrate` on the candidates of this
+    # graph's runner (auto-512; docs/results/calibration-512: precision 0.91 [0.85, 0.94], recall 0.66);
+    # its reject is the policy's default (stages/planning/policy.py: LookVerifier, 0.02; the default
+    # accept 0.177 was chosen on fast-320's candidates)
+    params: {policy: {verifier: {name: look, accept: 0.257}}}

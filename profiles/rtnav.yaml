@@ -38,7 +38,7 @@ stages:
     threads: 1
     reads: [obs, queries]
     writes: [detections]
-    params: {backend: {name: centernet, runner: auto-320}}  # bf16-320 with native bf16, else fast-320
+    params: {backend: {name: centernet, runner: auto-512}}  # bf16 at 512 with native bf16, else fast (docs/perception.md)
     restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
     latency: {lognormal: {median_ms: 136, sigma: 0.37, floor_ms: 90}}
   mapper:
@@ -56,33 +56,29 @@ stages:
     # The synonyms step is off with Gemma 3 270M: measured on the six categories, it proposes
     # "mattress" for bed, then confirms "remote" as a tv (p_yes 0.59) and answers toilet with a list
     # that never closes (docs/agent.md). On with the oracle stand-in (rtnav-oracle.yaml).
-    # Who accepts a candidate, chosen on the calibration set (`python -m stages.planning.calibrate`:
-    # 226 candidates CenterNet and the object graph propose on the 30 `val` scenes, 47 of them false;
-    # docs/agent.md, "Calibrating the verifiers"; docs/results/calibration): the detector's own best
-    # score, at 0.424, accepts with precision 0.91 [0.86, 0.94] and recall 0.91 (the set rebuilt under
-    # the paper's distinct view at fe9c45d, 228 candidates: 0.425, 0.91, 0.91; docs/results/
-    # calibration-views). Each category's own threshold (`--per-category`, precision >= 0.9 on its
-    # candidates; beds, 5 candidates, keep the global one) is the rule chosen, on `val` alone: judged
-    # on scenes held out of the choice (5 folds) it accepts with precision 0.94 [0.89, 0.97], recall
-    # 0.84, against the global rule's 0.90 [0.85, 0.94], 0.89 (10 false acceptances against 17; a
-    # wrong stop loses the episode, a missed true one can be seen again; docs/agent.md, "One threshold
-    # or one per category"). Vetoes (`veto`, chosen the same way on `val`: a label of the object
-    # graph's votes that marks >= 3 false candidates of a category and <= 20% targets) keep a chair
-    # also seen as a bed or couch, and a toilet also seen as a sink, from being accepted: held out on
-    # top of the per-category thresholds, precision 0.96 [0.92, 0.98], recall 0.83 (6 false, 148
-    # true accepted against 10 and 150; docs/agent.md, "Confusers"). Gemma 3 270M reads the words only and does not separate them: at its old
-    # 0.62 its precision is the base rate (0.79, 46 of 47 false ones accepted); at precision >= 0.9
-    # (p_yes 0.72) its recall is 0.10. Its threshold stays calibrated for
-    # `--set stages.planner.params.policy.verifier.name=vlm` (an image-capable `openai` backend:
-    # calibrate it again). The VLM still chooses the frontiers.
+    # Who accepts a candidate, chosen on the calibration set (`python -m stages.planning.calibrate`: the
+    # candidates CenterNet, this graph's runner, and the object graph propose on the 30 `val` scenes;
+    # docs/agent.md, "Calibrating the verifiers"). Rebuilt with `auto-512` at 5356fc1 (bf16 here: 246
+    # candidates, 54 of them false; docs/results/calibration-512): the rule is each category's own
+    # threshold on the detector's best score (precision >= 0.9 on its candidates; beds, 12 candidates,
+    # keep the global 0.401) with vetoes (a label of the object graph's votes that marks >= 3 false
+    # candidates of a category and <= 20% targets: a chair also seen as a bed, bench or couch, a toilet
+    # also seen as a couch, refrigerator or sink is not accepted). Judged on scenes held out of the
+    # choice (5 folds): precision 0.97 [0.93, 0.98], recall 0.89 (6 false, 170 true accepted); the
+    # global threshold alone 0.89 [0.84, 0.93], 0.94 (22 false). The rule (per category, vetoes) was
+    # chosen on the `fast-320` set before (docs/agent.md, "One threshold or one per category",
+    # "Confusers"); only its numbers are chosen again here. Gemma 3 270M reads the words only and does
+    # not separate them: at precision >= 0.9 (p_yes 0.71) its recall is 0.19. Its threshold stays
+    # calibrated for `--set stages.planner.params.policy.verifier.name=vlm` (an image-capable `openai`
+    # backend: calibrate it again). The VLM still chooses the frontiers.
     params:
       policy:
         verifier:
           name: detector
-          min_score: 0.424
-          by_category: {chair: 0.538, couch: 0.363, plant: 0.356, toilet: 0.472, tv: 0.436}
-          veto: {chair: [bed, couch], toilet: [sink]}
-        accept_p_yes: 0.72
+          min_score: 0.401
+          by_category: {chair: 0.5, couch: 0.431, plant: 0.271, toilet: 0.461, tv: 0.55}
+          veto: {chair: [bed, bench, couch], toilet: [couch, refrigerator, sink]}
+        accept_p_yes: 0.71
         reject_p_yes: 0.56
       synonyms: false
     restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
