@@ -4,7 +4,7 @@
 
 - detector: CenterNet ms per frame at its 512x512 input, 1 and 2 torch threads (median);
 - recall/precision per category of CenterNet (`--runner`, default the 512 px reference; the
-  graphs run auto-320) on a fixed, seeded set of 320x240 renders
+  graphs run auto-512) on a fixed, seeded set of 320x240 renders
   (bench.perception_set, scenes 101-108, never used for tuning), a hit being IoU >= 0.5 with an
   object covering >= 2% of the image; detector labels are mapped to categories by the same MiniLM
   matching the agent uses; two readouts: `topk` (the graph's top-k at the threshold, 0.25) and
@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--shading", choices=("flat", "lit", "both"), default="both",
                     help="renders scored: the original flat shading, the lit one, or both side by side")
     ap.add_argument("--runner", choices=RUNNER_NAMES, default="reference",
-                    help="the CenterNet runner scored on the renders (the graphs run auto-320); the timing, "
+                    help="the CenterNet runner scored on the renders (the graphs run auto-512); the timing, "
                          "TF.js check and variants table are the same for every choice")
     args = ap.parse_args(argv)
     shadings = ("flat", "lit") if args.shading == "both" else (args.shading,)

@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--precision", type=float, default=0.6)
     ap.add_argument("--seeds", type=int, nargs="*", default=list(TUNING_SEEDS))
     ap.add_argument("--runner", choices=tuple(RUNNERS), default="reference",
-                    help="the CenterNet runner the thresholds are for (the graphs use auto-320: bf16-320 or fast-320)")
+                    help="the CenterNet runner the thresholds are for (the graphs use auto-512: bf16 or fast)")
     args = ap.parse_args(argv)
     if set(args.seeds) & set(range(101, 109)):
         print("bench.query_thresholds: scenes 101-108 are the perception benchmark's, not for tuning", file=sys.stderr)

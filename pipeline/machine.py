@@ -1,6 +1,6 @@
 """What CPU a figure was measured on, for provenance: the model name and its widest vector
-extension, since machines sold under one name differ where it matters here (CenterNet's `auto-320`
-is `bf16-320` with native bf16, `fast-320` without: docs/perception.md, runner variants)."""
+extension, since machines sold under one name differ where it matters here (CenterNet's `auto-512`
+is `bf16` with native bf16, `fast` without: docs/perception.md, runner variants)."""
 
 from __future__ import annotations
 

@@ -25,7 +25,7 @@ stages:
       policy:
         verifier:
           name: detector
-          min_score: 0.424
-          by_category: {chair: 0.538, couch: 0.363, plant: 0.356, toilet: 0.472, tv: 0.436}
-          veto: {chair: [bed, couch], toilet: [sink]}
+          min_score: 0.401
+          by_category: {chair: 0.5, couch: 0.431, plant: 0.271, toilet: 0.461, tv: 0.55}
+          veto: {chair: [bed, bench, couch], toilet: [couch, refrigerator, sink]}
         ask_choose: false

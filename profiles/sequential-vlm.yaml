@@ -20,7 +20,7 @@ stages:
     params: {fold: detections}
   planner:
     rate_hz: 30  # a timer, so that a blocked decision sees the answers come in
-    # timers on the world's time (sync counts actions); the VLM verifies (Gemma at its calibrated 0.72)
+    # timers on the world's time (sync counts actions); the VLM verifies (Gemma at its calibrated 0.71)
     params: {per_frame: true, blocking: true, policy_clock: sim, policy: {verifier: {name: vlm}}}
   path:
     trigger: goal

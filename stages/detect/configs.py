@@ -1,5 +1,5 @@
 """The detector backends' configs, one class each, chosen by `name` under the detect stage's `backend`:
-`backend: {name: centernet, runner: auto-320}` (`backend: semantic` is short for `{name: semantic}`).
+`backend: {name: centernet, runner: auto-512}` (`backend: semantic` is short for `{name: semantic}`).
 
 Light on purpose (pydantic only): `pipeline check` validates a graph without loading torch or a
 model; `check()` refuses missing weights, `build()` imports the backend and loads it. Each says

@@ -9,7 +9,7 @@ With `after_action` (the synchronous baselines) it detects only the frames that 
 first one after the robot carried out the answer to the last frame detected (`gate.py`).
 
 `backend` chooses the detector by name, with its own config beside the name (stages.detect.configs):
-`backend: {name: centernet, runner: auto-320}` (`backend: semantic` is short for `{name: semantic}`).
+`backend: {name: centernet, runner: auto-512}` (`backend: semantic` is short for `{name: semantic}`).
 Each message's meta names the backend's label set (`vocabulary`: coco, categories or open), so
 the consumers take it from the detector instead of being told it by hand.
 """
