@@ -142,7 +142,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.cascade", description=__doc__.split("\n")[0])
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--quick", action="store_true", help="one scene: a smoke run, its figures meaningless")
-    ap.add_argument("--runner", choices=RUNNER_NAMES, default="auto-320", help="the proposing runner (the graphs' before they ran auto-512)")
+    ap.add_argument("--runner", choices=RUNNER_NAMES, default="auto-320",
+                    help="the proposing runner (the graphs' before they ran auto-512)")
     ap.add_argument("--factors", type=floats, default=[1.0, 0.75, 0.5], help="proposal thresholds x these")
     ap.add_argument("--accepts", type=floats, default=[0.1, LookVerifier().accept, 0.25],
                     help="look scores to confirm at")
