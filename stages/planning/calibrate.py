@@ -42,7 +42,7 @@ import numpy as np
 from bench.stats import machine, wilson
 from pipeline.errors import UserError
 from pipeline.textable import table
-from stages.detect.centernet import RUNNER_NAMES
+from stages.detect.centernet import RUNNER_NAMES, resolve_runner
 from stages.planning.calibration_set import Candidate, build_set, read_set, target_labels
 from stages.planning.questions import verify_question
 
@@ -345,8 +345,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", type=Path, default=SET_DIR, help="the calibration set's folder (built if absent)")
     ap.add_argument("--episodes", default="data/objectnav/val/val.json.gz", help="whose scenes the set is built on")
     ap.add_argument("--rebuild", action="store_true", help="build the set again")
-    ap.add_argument("--runner", choices=RUNNER_NAMES, default="auto-512",
-                    help="the CenterNet runner that proposes the set's candidates (the graphs')")
+    ap.add_argument("--runner", choices=RUNNER_NAMES,
+                    help="the CenterNet runner that proposes the set's candidates (default: the graphs', auto-512); "
+                         "a set already built by another is refused")
     ap.add_argument("--verifiers", default=",".join(VERIFIERS))
     ap.add_argument("--precision", type=float, default=0.9, help="the wanted share of right acceptances")
     ap.add_argument("--per-category", action="store_true",
@@ -364,9 +365,12 @@ def main(argv: list[str] | None = None) -> int:
             from stages.sim.assets.catalogue import load_catalogue
             from stages.sim.episodes import read_episodes
 
-            build_set(read_episodes(a.episodes), load_catalogue(), a.set, runner=a.runner,
+            build_set(read_episodes(a.episodes), load_catalogue(), a.set, runner=a.runner or "auto-512",
                       progress=lambda s: print(f"set: {s}"))
         cands, frames, how = read_set(a.set)
+        if a.runner is not None and resolve_runner(a.runner) != how["runner"]:
+            raise UserError(f"--runner {a.runner} ({resolve_runner(a.runner)}): the set in {a.set} was built by "
+                            f"{how['runner']} (--rebuild, or another --set)")
         truth = [c.truth for c in cands]
         print(f"{len(cands)} candidates on {len(how['scenes'])} val scenes ({how['runner']}): {sum(truth)} targets, "
               f"{len(cands) - sum(truth)} not")

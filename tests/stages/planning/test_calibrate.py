@@ -127,3 +127,8 @@ def test_a_set_kept_without_its_frames_is_read_from_its_cached_scores(tmp_path: 
     assert main(["--set", str(tmp_path), "--verifiers", "look"]) == 2  # the look would need the pictures
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "frames.npz: absent" in err
+    assert main(["--set", str(tmp_path), "--verifiers", "detector", "--runner", "fast-320"]) == 0
+    capsys.readouterr()
+    assert main(["--set", str(tmp_path), "--verifiers", "detector", "--runner", "reference"]) == 2  # not its runner
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--runner reference (reference): the set in" in err and "built by fast-320" in err
