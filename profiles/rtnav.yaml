@@ -40,7 +40,7 @@ stages:
     writes: [detections]
     params: {backend: {name: centernet, runner: auto-512}}  # bf16 at 512 with native bf16, else fast (docs/perception.md)
     restart: {policy: on-failure, max: 3, backoff_s: 0.5, on_give_up: stop}
-    latency: {lognormal: {median_ms: 136, sigma: 0.37, floor_ms: 90}}
+    latency: {lognormal: {median_ms: 59, sigma: 0.17, floor_ms: 40}}  # auto-512 (bf16): docs/results/agent-rtnav-defaults30-512
   mapper:
     # the objects carry 4 candidates' best-view frames (verify pictures) and the newest frame of each of
     # 8 heading sectors at 160x120 (choose panels): 1.4 MB a message
