@@ -51,17 +51,18 @@ RUNNER_NAMES: tuple[str, ...] = (*RUNNERS, *AUTO_RUNNERS)
 # Per-label thresholds of the query readout, per runner (the heatmap's values move with the input
 # size), chosen by `python -m bench.query_thresholds --runner R` on the lit renders of scenes 201-208,
 # which the perception benchmark does not report on (the lowest threshold keeping precision >= 0.6
-# there); a runner not listed uses the reference's, a label not listed QUERY_DEFAULT. All four on
+# there); a runner not listed uses the reference's, a label not listed QUERY_DEFAULT. All of them on
 # the current scenes (furniture facing the room, TVs on stands, whole doorways; 159 renders):
 # reference and fast-320 on an AVX2 CPU, fast-384 and bf16-320 on one with AVX512-BF16 (bf16-320's
 # earlier set, from the scenes before both generator fixes, had bed at 0.41: beds went unseen); bf16
-# (and fast, which chose the reference's own set) on the AVX512-BF16 one.
+# and bf16-384 (and fast, which chose the reference's own set) on the AVX512-BF16 one.
 QUERY_THRESHOLDS: dict[str, dict[str, float]] = {
     "reference": {"couch": 0.18, "bed": 0.33, "toilet": 0.23, "tv": 0.14, "chair": 0.22, "potted plant": 0.19},
     "bf16": {"couch": 0.18, "bed": 0.29, "toilet": 0.22, "tv": 0.14, "chair": 0.21, "potted plant": 0.18},
     "bf16-320": {"couch": 0.15, "bed": 0.24, "toilet": 0.26, "tv": 0.11, "chair": 0.26, "potted plant": 0.22},
     "fast-320": {"couch": 0.15, "bed": 0.26, "toilet": 0.28, "tv": 0.12, "chair": 0.25, "potted plant": 0.20},
     "fast-384": {"couch": 0.17, "bed": 0.25, "toilet": 0.25, "tv": 0.13, "chair": 0.24, "potted plant": 0.19},
+    "bf16-384": {"couch": 0.17, "bed": 0.29, "toilet": 0.31, "tv": 0.12, "chair": 0.24, "potted plant": 0.18},
 }
 QUERY_DEFAULT = 0.15
 QUERY_PEAKS = 20  # per channel, best first, before the NMS
