@@ -200,7 +200,7 @@ def test_the_oracle_profile_swaps_the_detector_whole() -> None:
 
     root = Path(__file__).parents[3] / "profiles"
     base = load_doc(root / "rtnav.yaml")["stages"]["detector"]["params"]["backend"]
-    assert DetectParams.model_validate({"backend": base}).backend == CenterNetConfig(runner="auto-320")
+    assert DetectParams.model_validate({"backend": base}).backend == CenterNetConfig(runner="auto-512")
     swapped = load_doc(root / "rtnav-oracle.yaml")["stages"]["detector"]["params"]["backend"]
     assert swapped == {"name": "semantic"}  # centernet's runner is not inherited
     assert DetectParams.model_validate({"backend": swapped}).backend == SemanticConfig()
