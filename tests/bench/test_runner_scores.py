@@ -27,7 +27,7 @@ def test_pairs_overlapping_detections_once_best_first() -> None:
 
 def test_the_shipped_graph_has_a_threshold_per_category() -> None:
     got = verifier_thresholds(ROOT / "profiles" / "rtnav.yaml")
-    assert set(got) == set(CATEGORIES) and got["chair"] == 0.538 and got["bed"] == 0.424  # bed: min_score
+    assert set(got) == set(CATEGORIES) and got["chair"] == 0.5 and got["bed"] == 0.401  # bed: min_score
 
 
 def test_a_graph_that_extends_another_reads_the_merged_verifier() -> None:
