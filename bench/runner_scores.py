@@ -1,12 +1,13 @@
 """Do the verifier's thresholds carry over to another CenterNet runner? Its scores against the
 calibration's runner's, detection by detection, on the same renders.
 
-    python -m bench.runner_scores [--runner auto-320] [--base fast-320] [--json]
+    python -m bench.runner_scores [--runner fast] [--base bf16] [--json]
 
 The detector verifier accepts an object whose best detector score reaches its category's threshold
 (`by_category` in `profiles/rtnav.yaml`), chosen on a calibration set built with one runner
-(`docs/results/calibration-views/set.json`: `fast-320`). `auto-320` is `bf16-320` on a CPU with
-native bf16, whose arithmetic differs. On the perception benchmark's lit renders (scenes 101-108),
+(`docs/results/calibration-512/set.json`: `bf16`, what the graphs' `auto-512` is with native bf16;
+before c3e7796 `docs/results/calibration-views/set.json`: `fast-320`). Without native bf16 `auto-512`
+is `fast`, whose arithmetic differs (`auto-320`: `bf16-320` against `fast-320`). On the perception benchmark's lit renders (scenes 101-108),
 each category's heatmap channels are read by both runners at a low threshold; detections of the same
 label overlapping at IoU >= 0.5 are paired, and per category the benchmark prints the score
 differences (runner - base: median, p95 and max of their size) and the pairs where the two fall on
@@ -94,8 +95,8 @@ def compare(runner: str, base: str, thresholds: dict[str, float]) -> list[dict]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.runner_scores", description=__doc__.split("\n")[0])
-    ap.add_argument("--runner", choices=RUNNER_NAMES, default="auto-320")
-    ap.add_argument("--base", choices=RUNNER_NAMES, default="fast-320", help="the calibration set's runner")
+    ap.add_argument("--runner", choices=RUNNER_NAMES, default="fast")
+    ap.add_argument("--base", choices=RUNNER_NAMES, default="bf16", help="the calibration set's runner")
     ap.add_argument("--graph", type=Path, default=ROOT / "profiles" / "rtnav.yaml", help="whose verifier thresholds")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
