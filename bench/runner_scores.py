@@ -7,8 +7,9 @@ The detector verifier accepts an object whose best detector score reaches its ca
 (`by_category` in `profiles/rtnav.yaml`), chosen on a calibration set built with one runner
 (`docs/results/calibration-512/set.json`: `bf16`, what the graphs' `auto-512` is with native bf16;
 before c3e7796 `docs/results/calibration-views/set.json`: `fast-320`). Without native bf16 `auto-512`
-is `fast`, whose arithmetic differs (`auto-320`: `bf16-320` against `fast-320`). On the perception benchmark's lit renders (scenes 101-108),
-each category's heatmap channels are read by both runners at a low threshold; detections of the same
+is `fast`, whose arithmetic differs (`auto-320`: `bf16-320` against `fast-320`). On the perception
+benchmark's lit renders (scenes 101-108), each category's heatmap channels are read by both runners
+at a low threshold; detections of the same
 label overlapping at IoU >= 0.5 are paired, and per category the benchmark prints the score
 differences (runner - base: median, p95 and max of their size) and the pairs where the two fall on
 different sides of the verifier's threshold ("flips": a decision the other runner would change).
